@@ -1,0 +1,1 @@
+//! `coordinator` — placeholder; filled by its issue.

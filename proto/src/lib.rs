@@ -1,0 +1,1 @@
+//! `proto` — placeholder; filled by its issue.

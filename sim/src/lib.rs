@@ -1,0 +1,49 @@
+//! `sim` — the pure quadrotor racing simulator of bootfly.
+//!
+//! Dynamics (17-state rigid body, RK4), the body-rate low-level controller, race tracks and gates,
+//! the paper's reward, observations (privileged state, gate corners, history), a rayon vectorised
+//! environment, the evaluation protocol and a scripted reference pilot.
+//!
+//! Invariant: this crate does no I/O beyond parsing strings it is handed, and stepping never fails —
+//! a crash or leaving the arena is an episode event, not an `Err`.
+
+pub mod aero;
+pub mod controller;
+pub mod dynamics;
+pub mod rng;
+pub mod vehicle;
+
+pub use aero::{AeroCoeffs, AeroModel};
+pub use controller::Command;
+pub use dynamics::QuadState;
+pub use rng::Rng;
+pub use vehicle::{ThrustLimit, Vehicle, VehicleParams};
+
+/// Errors from building simulator objects out of configuration. Stepping never errors.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("invalid config `{key}`: {reason}")]
+    Invalid { key: String, reason: String },
+    #[error("config parse error{}: {message}", .key.as_ref().map(|k| format!(" at `{k}`")).unwrap_or_default())]
+    Parse {
+        key: Option<String>,
+        message: String,
+    },
+}
+
+impl SimError {
+    pub(crate) fn from_toml(e: toml::de::Error) -> Self {
+        SimError::Parse {
+            key: None,
+            message: e.to_string(),
+        }
+    }
+
+    /// The offending config key, when known.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            SimError::Invalid { key, .. } => Some(key),
+            SimError::Parse { key, .. } => key.as_deref(),
+        }
+    }
+}
