@@ -1,1 +1,59 @@
-fn main() {}
+//! Simulator throughput: vectorised env steps/s with corner observations (E = 256, 1 and 2 threads),
+//! and RK4 sub-steps/s on one core. Run with `cargo bench -p sim`.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use nalgebra::Vector3;
+use sim::controller::motor_command;
+use sim::dynamics::rk4_step;
+use sim::{AeroModel, Command, EnvConfig, QuadState, Rng, VecEnv, Vehicle, VehicleParams};
+
+const ENVS: usize = 256;
+
+/// Actions near hover with some noise, so episodes last a while and resets are exercised too.
+fn action_table(n: usize) -> Vec<f32> {
+    let mut rng = Rng::new(5);
+    (0..n * 4).map(|i| if i % 4 == 0 { -0.26 } else { 0.0 } + rng.range(-0.05, 0.05) as f32).collect()
+}
+
+fn vec_env_steps(c: &mut Criterion) {
+    let mut group = c.benchmark_group("vec_env");
+    group.throughput(Throughput::Elements(ENVS as u64));
+    for (label, student) in [("corners_h32", true), ("state_only", false)] {
+        for threads in [1usize, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let cfg = EnvConfig { student_obs: student, ..EnvConfig::default() };
+            let mut venv = VecEnv::new(&cfg, ENVS, 1).unwrap();
+            let actions = action_table(ENVS);
+            group.bench_function(format!("step_{label}_e{ENVS}_t{threads}"), |b| {
+                b.iter(|| pool.install(|| venv.step(black_box(&actions))))
+            });
+        }
+    }
+    group.finish();
+}
+
+fn rk4_substeps(c: &mut Criterion) {
+    let v = Vehicle::new(VehicleParams::default()).unwrap();
+    let mut group = c.benchmark_group("dynamics");
+    group.throughput(Throughput::Elements(1));
+    for (label, aero) in [("nominal", AeroModel::Nominal), ("realistic", AeroModel::Realistic(Default::default()))]
+    {
+        let mut s = QuadState::at_rest(Vector3::new(0.0, 0.0, 2.0), 0.0, v.hover_motor_speeds());
+        let cmd = Command { collective: 9.81, body_rates: Vector3::new(0.1, -0.1, 0.05) };
+        group.bench_function(format!("controller_plus_rk4_substep_{label}"), |b| {
+            b.iter(|| {
+                let m = motor_command(&v, &s, &cmd);
+                s = rk4_step(&v, &aero, black_box(&s), &m, 1.0 / 540.0);
+                if s.position.z < 0.0 {
+                    s.position.z = 2.0;
+                }
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, vec_env_steps, rk4_substeps);
+criterion_main!(benches);

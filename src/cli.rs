@@ -1,0 +1,77 @@
+//! Argument definitions.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+#[derive(Parser, Debug)]
+#[command(name = "bootfly", version, about = "Teach drones to race from vision: RL bootstrapped with imitation")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Evaluate a pilot with the paper's protocol and print SR / MGE / LT.
+    Eval(EvalArgs),
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PilotKind {
+    /// the geometric reference pilot on the privileged state
+    Scripted,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimMode {
+    /// the training model (linear drag)
+    Nominal,
+    /// nominal plus BEM-inspired aerodynamic terms
+    Realistic,
+}
+
+/// Options shared by every command that builds environments.
+#[derive(Args, Debug, Clone)]
+pub struct EnvArgs {
+    /// builtin track (splits, figure8, kidney) or a path to a track TOML file
+    #[arg(long, default_value = "splits")]
+    pub track: String,
+    /// environment config TOML (sim::EnvConfig); flags below override it
+    #[arg(long)]
+    pub env_config: Option<PathBuf>,
+    #[arg(long, value_enum)]
+    pub mode: Option<SimMode>,
+    /// vehicle TOML (sim::VehicleParams), e.g. configs/vehicles/kingfisher.toml
+    #[arg(long)]
+    pub vehicle: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    #[arg(long, value_enum, default_value = "scripted")]
+    pub pilot: PilotKind,
+    #[command(flatten)]
+    pub env: EnvArgs,
+    /// number of trials (the paper uses 100)
+    #[arg(long, default_value_t = 100)]
+    pub trials: usize,
+    #[arg(long, default_value_t = 10)]
+    pub max_laps: u32,
+    #[arg(long, default_value_t = 3000)]
+    pub max_steps: u32,
+    #[arg(long, default_value_t = 1_000_003)]
+    pub seed: u64,
+    /// probability that a perception frame is blanked
+    #[arg(long, default_value_t = 0.0)]
+    pub blackout: f64,
+    /// probability per step of a position jump
+    #[arg(long, default_value_t = 0.0)]
+    pub jump_prob: f64,
+    /// size of a position jump, m
+    #[arg(long, default_value_t = 0.5)]
+    pub jump_size: f64,
+    /// also write the report as JSON here
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}

@@ -1,0 +1,51 @@
+//! Builds the environment config and track from files and flags (the only place that reads them).
+
+use std::path::Path;
+
+use sim::{AeroCoeffs, AeroModel, EnvConfig, Track, VehicleParams};
+
+use crate::cli::{EnvArgs, SimMode};
+use crate::config_error::ConfigError;
+
+fn read(path: &Path, key: &str) -> Result<String, ConfigError> {
+    std::fs::read_to_string(path)
+        .map_err(|e| ConfigError::new(key, format!("cannot read {}: {e}", path.display())))
+}
+
+/// Parses a TOML document into `T`, naming the offending key on error.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, prefix: &str) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|e| {
+        let key = sim::toml_error_key(text, &e).map(|k| if prefix.is_empty() { k } else { format!("{prefix}.{k}") });
+        ConfigError { key, message: e.message().to_string() }
+    })
+}
+
+/// A builtin track name, or a path to a track TOML file.
+pub fn resolve_track(name_or_path: &str) -> Result<Track, ConfigError> {
+    if name_or_path.ends_with(".toml") || Path::new(name_or_path).exists() {
+        let text = read(Path::new(name_or_path), "track")?;
+        Ok(Track::from_toml_str(&text)?)
+    } else {
+        Ok(Track::builtin(name_or_path)?)
+    }
+}
+
+pub fn resolve_env(args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {
+    let mut cfg = match &args.env_config {
+        Some(p) => parse_toml::<EnvConfig>(&read(p, "env_config")?, "env")?,
+        None => EnvConfig::default(),
+    };
+    if let Some(p) = &args.vehicle {
+        let text = read(p, "vehicle")?;
+        cfg.vehicle = parse_toml::<VehicleParams>(&text, "vehicle")?;
+    }
+    match args.mode {
+        Some(SimMode::Nominal) => cfg.aero = AeroModel::Nominal,
+        Some(SimMode::Realistic) => cfg.aero = AeroModel::Realistic(AeroCoeffs::default()),
+        None => {}
+    }
+    let track = resolve_track(&args.track)?;
+    cfg.track = track.name.clone();
+    cfg.validate()?;
+    Ok((cfg, track))
+}

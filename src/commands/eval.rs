@@ -1,0 +1,53 @@
+//! `bootfly eval`: the paper's evaluation protocol on a pilot.
+
+use sim::{Disturbances, EvalConfig, ScriptedPilot, VecEnv};
+
+use crate::cli::{EvalArgs, PilotKind};
+use crate::config_error::ConfigError;
+
+use super::env_setup::resolve_env;
+
+pub fn run(a: EvalArgs) -> anyhow::Result<()> {
+    let (env_cfg, track) = resolve_env(&a.env)?;
+    let eval = EvalConfig {
+        trials: a.trials,
+        max_laps: a.max_laps,
+        max_steps: a.max_steps,
+        seed: a.seed,
+        disturbances: Disturbances { blackout_prob: a.blackout, jump_prob: a.jump_prob, jump_size: a.jump_size },
+    };
+    sim::eval_env_config(&env_cfg, &eval).validate().map_err(ConfigError::from)?;
+    let start = std::time::Instant::now();
+    let report = match a.pilot {
+        PilotKind::Scripted => {
+            let pilot = ScriptedPilot::default();
+            sim::evaluate(&env_cfg, track.clone(), &eval, &mut |v: &VecEnv, out: &mut [f32]| {
+                pilot.act_batch(v, out)
+            })?
+        }
+    };
+    let mode = match env_cfg.aero {
+        sim::AeroModel::Nominal => "nominal",
+        sim::AeroModel::Realistic(_) => "realistic",
+    };
+    println!("pilot     {:?}", a.pilot);
+    println!("track     {} ({} gates, lap ≈ {:.1} m)", track.name, track.gates.len(), track.lap_length());
+    println!("mode      {mode}, TWR {:.2}", sim::Vehicle::new(env_cfg.vehicle.clone())?.thrust_to_weight());
+    println!("trials    {} (≤ {} laps or {} steps)", report.trials, eval.max_laps, eval.max_steps);
+    println!("{:<12}{:>10}", "metric", "value");
+    println!("{:<12}{:>9.1}%", "SR", report.success_rate);
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
+    println!("{:<12}{:>10}", "MGE [m]", opt(report.mean_gate_error));
+    println!("{:<12}{:>10}", "LT [s]", opt(report.lap_time));
+    println!("{:<12}{:>10}", "LT1 [s]", opt(report.first_lap_time));
+    println!("{:<12}{:>10.2}", "laps", report.mean_laps);
+    println!("{:<12}{:>10.1}", "return", report.mean_return);
+    for (cause, n) in sim::crash_cause_columns(&report) {
+        println!("{:<12}{:>10}", format!("crash:{cause}"), n);
+    }
+    println!("wall        {:.2} s", start.elapsed().as_secs_f64());
+    if let Some(p) = &a.json {
+        std::fs::write(p, serde_json::to_string_pretty(&report)?)?;
+    }
+    Ok(())
+}

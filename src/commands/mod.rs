@@ -1,0 +1,12 @@
+//! One module per subcommand.
+
+mod env_setup;
+mod eval;
+
+use crate::cli::{Cli, Command};
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Eval(a) => eval::run(a),
+    }
+}
