@@ -8,15 +8,24 @@
 //! a crash or leaving the arena is an episode event, not an `Err`.
 
 pub mod aero;
+pub mod camera;
 pub mod controller;
 pub mod dynamics;
+pub mod observation;
+pub mod reward;
 pub mod rng;
+mod toml_key;
+pub mod track;
 pub mod vehicle;
 
 pub use aero::{AeroCoeffs, AeroModel};
+pub use camera::{Camera, CameraConfig};
 pub use controller::Command;
 pub use dynamics::QuadState;
+pub use observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
+pub use reward::{RewardConfig, RewardInputs, RewardTerms};
 pub use rng::Rng;
+pub use track::{Aabb, Gate, GateGeometry, SegmentEvent, Track, TrackSpec};
 pub use vehicle::{ThrustLimit, Vehicle, VehicleParams};
 
 /// Errors from building simulator objects out of configuration. Stepping never errors.
@@ -25,18 +34,12 @@ pub enum SimError {
     #[error("invalid config `{key}`: {reason}")]
     Invalid { key: String, reason: String },
     #[error("config parse error{}: {message}", .key.as_ref().map(|k| format!(" at `{k}`")).unwrap_or_default())]
-    Parse {
-        key: Option<String>,
-        message: String,
-    },
+    Parse { key: Option<String>, message: String },
 }
 
 impl SimError {
     pub(crate) fn from_toml(e: toml::de::Error) -> Self {
-        SimError::Parse {
-            key: None,
-            message: e.to_string(),
-        }
+        SimError::Parse { key: None, message: e.to_string() }
     }
 
     /// The offending config key, when known.
