@@ -38,7 +38,8 @@ fn rk4_substeps(c: &mut Criterion) {
     let v = Vehicle::new(VehicleParams::default()).unwrap();
     let mut group = c.benchmark_group("dynamics");
     group.throughput(Throughput::Elements(1));
-    for (label, aero) in [("nominal", AeroModel::Nominal), ("realistic", AeroModel::Realistic(Default::default()))]
+    for (label, aero) in
+        [("nominal", AeroModel::Nominal), ("realistic", AeroModel::Realistic(Default::default()))]
     {
         let mut s = QuadState::at_rest(Vector3::new(0.0, 0.0, 2.0), 0.0, v.hover_motor_speeds());
         let cmd = Command { collective: 9.81, body_rates: Vector3::new(0.1, -0.1, 0.05) };

@@ -21,13 +21,7 @@ impl Command {
     /// c = (a₀ + 1)/2 · c_max, ω_cmd = a₁..₃ ⊙ limits.
     #[inline]
     pub fn from_action(vehicle: &Vehicle, action: &[f32; 4]) -> Self {
-        let a = action.map(|x| {
-            if x.is_nan() {
-                0.0
-            } else {
-                (x as f64).clamp(-1.0, 1.0)
-            }
-        });
+        let a = action.map(|x| if x.is_nan() { 0.0 } else { (x as f64).clamp(-1.0, 1.0) });
         let l = &vehicle.params.body_rate_limits;
         Self {
             collective: 0.5 * (a[0] + 1.0) * vehicle.collective_max,
@@ -99,10 +93,7 @@ mod tests {
     fn hover_holds_altitude_within_1cm_over_5s() {
         let v = kingfisher();
         let mut s = QuadState::at_rest(Vector3::new(0.0, 0.0, 2.0), 0.3, v.hover_motor_speeds());
-        let cmd = Command {
-            collective: GRAVITY,
-            body_rates: Vector3::zeros(),
-        };
+        let cmd = Command { collective: GRAVITY, body_rates: Vector3::zeros() };
         for _ in 0..(5 * 60) {
             s = step(&v, &AeroModel::Nominal, &s, &cmd, DT, SUB);
         }
@@ -118,11 +109,7 @@ mod tests {
         let n = (1.0 / h).round() as usize;
         let t = n as f64 * h;
         for drag in [[0.0; 3], VehicleParams::default().drag] {
-            let v = Vehicle::new(VehicleParams {
-                drag,
-                ..Default::default()
-            })
-            .unwrap();
+            let v = Vehicle::new(VehicleParams { drag, ..Default::default() }).unwrap();
             let mut s = QuadState::at_rest(Vector3::new(0.0, 0.0, 100.0), 0.0, Vector4::zeros());
             for _ in 0..n {
                 s = rk4_step(&v, &AeroModel::Nominal, &s, &Vector4::zeros(), h);
@@ -133,11 +120,7 @@ mod tests {
             } else {
                 100.0 - GRAVITY / k * (t - (1.0 - (-k * t).exp()) / k)
             };
-            assert!(
-                (s.position.z - expected).abs() < 1e-6,
-                "{} vs {expected}",
-                s.position.z
-            );
+            assert!((s.position.z - expected).abs() < 1e-6, "{} vs {expected}", s.position.z);
             assert!(s.position.xy().norm() < 1e-12);
         }
     }
@@ -155,29 +138,20 @@ mod tests {
         }
         // after one time constant the response has covered 1 − 1/e of the step
         let frac = (s.motor_speeds[0] - 1000.0) / 1000.0;
-        assert!(
-            (frac - (1.0 - (-1.0f64).exp())).abs() < 1e-3,
-            "frac = {frac}"
-        );
+        assert!((frac - (1.0 - (-1.0f64).exp())).abs() < 1e-3, "frac = {frac}");
     }
 
     #[test]
     fn body_rate_step_settles() {
         let v = kingfisher();
         let mut s = QuadState::at_rest(Vector3::new(0.0, 0.0, 50.0), 0.0, v.hover_motor_speeds());
-        let cmd = Command {
-            collective: GRAVITY,
-            body_rates: Vector3::new(2.0, -1.5, 1.0),
-        };
+        let cmd = Command { collective: GRAVITY, body_rates: Vector3::new(2.0, -1.5, 1.0) };
         for _ in 0..30 {
             s = step(&v, &AeroModel::Nominal, &s, &cmd, DT, SUB);
         }
         // 0.5 s after the step, each axis is within 5 % of its command
         let err = s.body_rates - cmd.body_rates;
-        assert!(
-            err.x.abs() < 0.1 && err.y.abs() < 0.075 && err.z.abs() < 0.05,
-            "err = {err:?}"
-        );
+        assert!(err.x.abs() < 0.1 && err.y.abs() < 0.075 && err.z.abs() < 0.05, "err = {err:?}");
     }
 
     #[test]
@@ -189,9 +163,7 @@ mod tests {
             assert!((a[i] - back[i]).abs() < 1e-6);
         }
         let nan = Command::from_action(&v, &[f32::NAN, 5.0, -5.0, 0.0]);
-        assert!(
-            nan.collective.is_finite() && nan.body_rates.x == 10.0 && nan.body_rates.y == -10.0
-        );
+        assert!(nan.collective.is_finite() && nan.body_rates.x == 10.0 && nan.body_rates.y == -10.0);
     }
 
     proptest! {

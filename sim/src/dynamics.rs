@@ -40,9 +40,7 @@ impl QuadState {
 
     #[inline]
     pub fn rotation(&self) -> Matrix3<f64> {
-        UnitQuaternion::new_unchecked(self.attitude)
-            .to_rotation_matrix()
-            .into_inner()
+        UnitQuaternion::new_unchecked(self.attitude).to_rotation_matrix().into_inner()
     }
 
     /// Attitude as a unit quaternion (the state is renormalised after each step).
@@ -82,20 +80,13 @@ pub fn rotor_thrusts(
     let k_t = vehicle.params.thrust_map;
     match aero {
         AeroModel::Nominal => motor_speeds.map(|w| k_t * w * w),
-        AeroModel::Realistic(c) => {
-            motor_speeds.map(|w| (k_t * w * w - c.axial_inflow * w * v_bz).max(0.0))
-        }
+        AeroModel::Realistic(c) => motor_speeds.map(|w| (k_t * w * w - c.axial_inflow * w * v_bz).max(0.0)),
     }
 }
 
 /// Time derivative of the state under commanded motor speeds `motor_cmd`.
 #[inline]
-pub fn derivative(
-    vehicle: &Vehicle,
-    aero: &AeroModel,
-    s: &QuadState,
-    motor_cmd: &Vector4<f64>,
-) -> QuadState {
+pub fn derivative(vehicle: &Vehicle, aero: &AeroModel, s: &QuadState, motor_cmd: &Vector4<f64>) -> QuadState {
     let p = &vehicle.params;
     let r = s.rotation();
     let v_b = r.transpose() * s.velocity;
@@ -105,11 +96,7 @@ pub fn derivative(
         - Vector3::new(p.drag[0] * v_b.x, p.drag[1] * v_b.y, p.drag[2] * v_b.z);
     if let AeroModel::Realistic(c) = aero {
         let v3 = v_b.map(|x| x * x * x);
-        force_b -= Vector3::new(
-            c.cubic_drag[0] * v3.x,
-            c.cubic_drag[1] * v3.y,
-            c.cubic_drag[2] * v3.z,
-        );
+        force_b -= Vector3::new(c.cubic_drag[0] * v3.x, c.cubic_drag[1] * v3.y, c.cubic_drag[2] * v3.z);
         force_b.z += c.horizontal_lift * (v_b.x * v_b.x + v_b.y * v_b.y);
         let h = c.rotor_drag * s.motor_speeds.sum();
         force_b.x -= h * v_b.x;
@@ -155,17 +142,13 @@ pub fn rk4_step(
     let k3 = derivative(vehicle, aero, &s.axpy(0.5 * h, &k2), motor_cmd);
     let k4 = derivative(vehicle, aero, &s.axpy(h, &k3), motor_cmd);
     let mut out = QuadState {
-        position: s.position
-            + (k1.position + (k2.position + k3.position) * 2.0 + k4.position) * (h / 6.0),
-        attitude: s.attitude
-            + (k1.attitude + (k2.attitude + k3.attitude) * 2.0 + k4.attitude) * (h / 6.0),
-        velocity: s.velocity
-            + (k1.velocity + (k2.velocity + k3.velocity) * 2.0 + k4.velocity) * (h / 6.0),
+        position: s.position + (k1.position + (k2.position + k3.position) * 2.0 + k4.position) * (h / 6.0),
+        attitude: s.attitude + (k1.attitude + (k2.attitude + k3.attitude) * 2.0 + k4.attitude) * (h / 6.0),
+        velocity: s.velocity + (k1.velocity + (k2.velocity + k3.velocity) * 2.0 + k4.velocity) * (h / 6.0),
         body_rates: s.body_rates
             + (k1.body_rates + (k2.body_rates + k3.body_rates) * 2.0 + k4.body_rates) * (h / 6.0),
         motor_speeds: s.motor_speeds
-            + (k1.motor_speeds + (k2.motor_speeds + k3.motor_speeds) * 2.0 + k4.motor_speeds)
-                * (h / 6.0),
+            + (k1.motor_speeds + (k2.motor_speeds + k3.motor_speeds) * 2.0 + k4.motor_speeds) * (h / 6.0),
     };
     let n = out.attitude.norm();
     out.attitude /= n;

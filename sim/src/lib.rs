@@ -11,21 +11,32 @@ pub mod aero;
 pub mod camera;
 pub mod controller;
 pub mod dynamics;
+pub mod env;
+pub mod eval;
 pub mod observation;
+pub mod pilot;
+pub mod randomization;
 pub mod reward;
 pub mod rng;
 mod toml_key;
 pub mod track;
+pub mod vec_env;
 pub mod vehicle;
 
 pub use aero::{AeroCoeffs, AeroModel};
 pub use camera::{Camera, CameraConfig};
 pub use controller::Command;
 pub use dynamics::QuadState;
+pub use env::{CrashCause, Disturbances, Env, EnvConfig, EnvShared, EpisodeStats, Outcome, StepResult};
+pub use eval::{BatchPolicy, EvalConfig, EvalReport, crash_cause_columns, eval_env_config, evaluate};
 pub use observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
+pub use pilot::ScriptedPilot;
+pub use randomization::RandomizationConfig;
 pub use reward::{RewardConfig, RewardInputs, RewardTerms};
 pub use rng::Rng;
+pub use toml_key::parse_error as toml_parse_error;
 pub use track::{Aabb, Gate, GateGeometry, SegmentEvent, Track, TrackSpec};
+pub use vec_env::VecEnv;
 pub use vehicle::{ThrustLimit, Vehicle, VehicleParams};
 
 /// Errors from building simulator objects out of configuration. Stepping never errors.
@@ -38,10 +49,6 @@ pub enum SimError {
 }
 
 impl SimError {
-    pub(crate) fn from_toml(e: toml::de::Error) -> Self {
-        SimError::Parse { key: None, message: e.to_string() }
-    }
-
     /// The offending config key, when known.
     pub fn key(&self) -> Option<&str> {
         match self {

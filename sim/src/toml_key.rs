@@ -12,7 +12,7 @@ use crate::SimError;
 
 /// Converts a `toml` error on `src` to [`SimError::Parse`], naming the key under `prefix`
 /// (e.g. `"track"`) when it can be recovered.
-pub(crate) fn parse_error(src: &str, err: toml::de::Error, prefix: &str) -> SimError {
+pub fn parse_error(src: &str, err: toml::de::Error, prefix: &str) -> SimError {
     let key = err
         .span()
         .and_then(|span| key_at(src, span.start, err.message()))

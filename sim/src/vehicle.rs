@@ -56,12 +56,7 @@ impl Default for VehicleParams {
             name: "kingfisher".into(),
             mass: 0.75,
             inertia: [0.0025, 0.0021, 0.0043],
-            rotor_xy: [
-                [0.0775, -0.1],
-                [-0.0775, 0.1],
-                [-0.0775, -0.1],
-                [0.0775, 0.1],
-            ],
+            rotor_xy: [[0.0775, -0.1], [-0.0775, 0.1], [-0.0775, -0.1], [0.0775, 0.1]],
             kappa: 0.022,
             thrust_map: 1.5625e-6,
             motor_tau: 0.033,
@@ -154,7 +149,7 @@ impl Vehicle {
 
 impl VehicleParams {
     pub fn from_toml_str(s: &str) -> Result<Self, SimError> {
-        let p: Self = toml::from_str(s).map_err(SimError::from_toml)?;
+        let p: Self = toml::from_str(s).map_err(|e| crate::toml_key::parse_error(s, e, "vehicle"))?;
         p.validate()?;
         Ok(p)
     }
@@ -224,26 +219,17 @@ mod tests {
 
     #[test]
     fn full_thrust_is_capped_by_the_motor() {
-        let p = VehicleParams {
-            thrust_limit: ThrustLimit::Twr(5.78),
-            ..Default::default()
-        };
+        let p = VehicleParams { thrust_limit: ThrustLimit::Twr(5.78), ..Default::default() };
         let v = Vehicle::new(p).unwrap();
         assert!((v.thrust_to_weight() - 5.78).abs() < 1e-9);
-        let p = VehicleParams {
-            thrust_limit: ThrustLimit::PerMotorNewtons(100.0),
-            ..Default::default()
-        };
+        let p = VehicleParams { thrust_limit: ThrustLimit::PerMotorNewtons(100.0), ..Default::default() };
         let v = Vehicle::new(p).unwrap();
         assert!((v.thrust_max - 1.5625e-6 * 2800.0f64.powi(2)).abs() < 1e-9);
     }
 
     #[test]
     fn bad_params_name_the_key() {
-        let p = VehicleParams {
-            mass: -1.0,
-            ..Default::default()
-        };
+        let p = VehicleParams { mass: -1.0, ..Default::default() };
         let e = Vehicle::new(p).unwrap_err().to_string();
         assert!(e.contains("vehicle.mass"), "{e}");
     }

@@ -1,0 +1,589 @@
+//! One racing environment: episode logic on top of the dynamics (gates in order, laps, crashes,
+//! reward, observations, domain randomisation and evaluation disturbances).
+//!
+//! `EnvShared` holds what every environment of a run shares read-only (config, camera, nominal
+//! vehicle and track); `Env` holds one episode's mutable state. Stepping never fails and never
+//! allocates.
+
+use nalgebra::{Matrix3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+use crate::aero::AeroModel;
+use crate::camera::{Camera, CameraConfig};
+use crate::controller::{self, Command};
+use crate::dynamics::QuadState;
+use crate::observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
+use crate::randomization::RandomizationConfig;
+use crate::reward::{self, RewardConfig, RewardInputs, RewardTerms};
+use crate::rng::Rng;
+use crate::track::{SegmentEvent, Track};
+use crate::vehicle::{Vehicle, VehicleParams};
+
+/// Perturbations applied at evaluation time only (paper Table 3).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Disturbances {
+    /// probability that a student frame is blanked (all corners read as missing)
+    pub blackout_prob: f64,
+    /// probability per step of a sudden position jump
+    pub jump_prob: f64,
+    /// size of a jump, m, in a uniformly random direction
+    pub jump_size: f64,
+}
+
+/// Everything that defines an environment. All numbers are data (DESIGN.md §3–§7).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvConfig {
+    /// builtin track name (see [`Track::BUILTIN`]); a track file is resolved at the edge and handed to
+    /// [`crate::VecEnv::with_track`]
+    pub track: String,
+    pub vehicle: VehicleParams,
+    pub aero: AeroModel,
+    pub camera: CameraConfig,
+    pub reward: RewardConfig,
+    pub randomization: RandomizationConfig,
+    pub disturbances: Disturbances,
+    /// policy rate, Hz
+    pub control_hz: f64,
+    /// longest physics sub-step, s; the number of RK4 sub-steps is ceil(1/(control_hz·max_substep))
+    pub max_substep: f64,
+    /// episode time limit in control steps (3000 = 50 s)
+    pub max_steps: u32,
+    /// edge of the cube of start positions around the track's start, m
+    pub start_cube: f64,
+    /// end the episode successfully after this many laps (0 = never; evaluation uses 10)
+    pub max_laps: u32,
+    /// crossing the next gate's plane outside the opening but within this half-width counts as a miss, m
+    pub miss_radius: f64,
+    /// student history length H
+    pub history: usize,
+    /// compute the corner observations and history (students); teachers do not need them
+    pub student_obs: bool,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            track: "splits".into(),
+            vehicle: VehicleParams::default(),
+            aero: AeroModel::Nominal,
+            camera: CameraConfig::default(),
+            reward: RewardConfig::default(),
+            randomization: RandomizationConfig::default(),
+            disturbances: Disturbances::default(),
+            control_hz: 60.0,
+            max_substep: 0.002,
+            max_steps: 3000,
+            start_cube: 1.0,
+            max_laps: 0,
+            miss_radius: 3.0,
+            history: 32,
+            student_obs: false,
+        }
+    }
+}
+
+impl EnvConfig {
+    pub fn dt(&self) -> f64 {
+        1.0 / self.control_hz
+    }
+
+    pub fn substeps(&self) -> usize {
+        (self.dt() / self.max_substep - 1e-9).ceil().max(1.0) as usize
+    }
+
+    /// floats in one corner frame
+    pub fn corner_dim(&self) -> usize {
+        2 * self.camera.slots
+    }
+
+    /// floats in one student observation (H frames)
+    pub fn student_obs_dim(&self) -> usize {
+        self.history * self.corner_dim()
+    }
+
+    pub fn validate(&self) -> Result<(), SimError> {
+        let check = |ok: bool, key: &str, reason: &str| {
+            if ok { Ok(()) } else { Err(SimError::Invalid { key: key.into(), reason: reason.into() }) }
+        };
+        self.vehicle.validate()?;
+        check(self.control_hz.is_finite() && self.control_hz > 0.0, "env.control_hz", "must be > 0")?;
+        check(self.max_substep.is_finite() && self.max_substep > 0.0, "env.max_substep", "must be > 0")?;
+        check(self.max_steps > 0, "env.max_steps", "must be > 0")?;
+        check(self.start_cube.is_finite() && self.start_cube >= 0.0, "env.start_cube", "must be >= 0")?;
+        check(self.miss_radius.is_finite() && self.miss_radius > 0.0, "env.miss_radius", "must be > 0")?;
+        check(self.history >= 1, "env.history", "must be >= 1")?;
+        let d = &self.disturbances;
+        for (k, p) in [("blackout_prob", d.blackout_prob), ("jump_prob", d.jump_prob)] {
+            check((0.0..=1.0).contains(&p), &format!("env.disturbances.{k}"), "must be in [0, 1]")?;
+        }
+        check(d.jump_size.is_finite() && d.jump_size >= 0.0, "env.disturbances.jump_size", "must be >= 0")?;
+        self.randomization.validate()?;
+        Camera::new(&self.camera)?;
+        Ok(())
+    }
+}
+
+/// Why an episode ended early.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CrashCause {
+    GateRim,
+    Ground,
+    OutOfBounds,
+    MissedGate,
+    /// the state became non-finite (never seen with sane configs; guarded anyway)
+    NonFinite,
+}
+
+impl CrashCause {
+    pub const ALL: [CrashCause; 5] = [
+        CrashCause::GateRim,
+        CrashCause::Ground,
+        CrashCause::OutOfBounds,
+        CrashCause::MissedGate,
+        CrashCause::NonFinite,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            CrashCause::GateRim => "gate_rim",
+            CrashCause::Ground => "ground",
+            CrashCause::OutOfBounds => "out_of_bounds",
+            CrashCause::MissedGate => "missed_gate",
+            CrashCause::NonFinite => "non_finite",
+        }
+    }
+}
+
+/// How an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    TimeLimit,
+    LapsCompleted,
+    Crashed(CrashCause),
+}
+
+/// Summary of one finished episode. Plain data (no heap) so finishing an episode does not allocate.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeStats {
+    pub env_index: usize,
+    pub episode_return: f64,
+    pub length: u32,
+    pub gates_passed: u32,
+    pub laps: u32,
+    pub outcome: Outcome,
+    /// time of the first lap (includes the start), s
+    pub first_lap_time: Option<f64>,
+    /// sum and count of the laps after the first, s
+    pub later_lap_time_sum: f64,
+    pub later_laps: u32,
+    /// sum and count of gate-passing errors (distance to the gate centre), m
+    pub gate_error_sum: f64,
+    pub gate_errors: u32,
+    /// the return split by reward component ([`RewardTerms::NAMES`] order)
+    pub reward_terms: [f64; 6],
+}
+
+/// Read-only data shared by all environments of a run.
+#[derive(Clone, Debug)]
+pub struct EnvShared {
+    pub cfg: EnvConfig,
+    pub camera: Camera,
+    pub vehicle: Vehicle,
+    pub track: Track,
+    pub dt: f64,
+    pub substeps: usize,
+}
+
+impl EnvShared {
+    pub fn new(cfg: &EnvConfig, track: Track) -> Result<Self, SimError> {
+        cfg.validate()?;
+        Ok(Self {
+            camera: Camera::new(&cfg.camera)?,
+            vehicle: Vehicle::new(cfg.vehicle.clone())?,
+            dt: cfg.dt(),
+            substeps: cfg.substeps(),
+            cfg: cfg.clone(),
+            track,
+        })
+    }
+}
+
+/// What one step produced for the learner.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepResult {
+    pub reward: f64,
+    pub terms: RewardTerms,
+    /// ended by a crash or miss (no bootstrapping)
+    pub terminated: bool,
+    /// ended by the time limit or the lap count (bootstrap from the final observation)
+    pub truncated: bool,
+}
+
+/// One environment's mutable state.
+#[derive(Clone, Debug)]
+pub struct Env {
+    pub index: usize,
+    rng: Rng,
+    vehicle: Vehicle,
+    track: Track,
+    state: QuadState,
+    next_gate: usize,
+    gates_passed: u32,
+    laps: u32,
+    step_count: u32,
+    lap_start_step: u32,
+    last_action: [f32; 4],
+    prev_gate_distance: f64,
+    stats: EpisodeStats,
+    history: Option<FrameHistory>,
+    frame: Vec<f32>,
+}
+
+impl Env {
+    pub fn new(shared: &EnvShared, index: usize, seed: u64) -> Self {
+        let cfg = &shared.cfg;
+        let history = cfg.student_obs.then(|| FrameHistory::new(cfg.history, cfg.corner_dim(), -1.0));
+        let mut env = Self {
+            index,
+            rng: Rng::derive(seed, index as u64),
+            vehicle: shared.vehicle.clone(),
+            track: shared.track.clone(),
+            state: QuadState::at_rest(shared.track.start_position, 0.0, shared.vehicle.hover_motor_speeds()),
+            next_gate: 0,
+            gates_passed: 0,
+            laps: 0,
+            step_count: 0,
+            lap_start_step: 0,
+            last_action: [0.0; 4],
+            prev_gate_distance: 0.0,
+            stats: empty_stats(index),
+            history,
+            frame: vec![-1.0; cfg.corner_dim()],
+        };
+        env.reset(shared);
+        env
+    }
+
+    /// Starts a new episode: randomised vehicle/gates (if enabled), start uniform in the start cube.
+    pub fn reset(&mut self, shared: &EnvShared) {
+        let cfg = &shared.cfg;
+        let dr = &cfg.randomization;
+        if dr.enabled {
+            self.vehicle = dr.sample_vehicle(&shared.vehicle, &mut self.rng);
+            self.track = shared.track.with_gate_scale(dr.sample_gate_scale(&mut self.rng));
+        }
+        let half = 0.5 * cfg.start_cube;
+        let offset = Vector3::new(
+            self.rng.range(-half, half),
+            self.rng.range(-half, half),
+            self.rng.range(-half, half),
+        );
+        let mut start = self.track.start_position + offset;
+        // SplitS starts 0.61 m up, so the lower part of a 1 m cube would begin in ground contact:
+        // keep every start at least two radii above the ground.
+        start.z = start.z.max(2.0 * self.vehicle.params.radius);
+        self.state = QuadState::at_rest(start, self.track.start_yaw, self.vehicle.hover_motor_speeds());
+        self.next_gate = 0;
+        self.gates_passed = 0;
+        self.laps = 0;
+        self.step_count = 0;
+        self.lap_start_step = 0;
+        self.last_action = [0.0; 4];
+        self.prev_gate_distance = (self.track.gates[0].center - start).norm();
+        self.stats = empty_stats(self.index);
+        if let Some(h) = &mut self.history {
+            h.reset();
+        }
+        self.observe_frame(shared);
+    }
+
+    pub fn state(&self) -> &QuadState {
+        &self.state
+    }
+
+    pub fn track(&self) -> &Track {
+        &self.track
+    }
+
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    pub fn next_gate(&self) -> usize {
+        self.next_gate
+    }
+
+    pub fn step_count(&self) -> u32 {
+        self.step_count
+    }
+
+    /// Statistics of the episode so far (final once the episode is done).
+    pub fn stats(&self) -> &EpisodeStats {
+        &self.stats
+    }
+
+    /// Advances one control step with `action` ∈ [−1, 1]⁴.
+    pub fn step(&mut self, shared: &EnvShared, action: &[f32; 4]) -> StepResult {
+        let cfg = &shared.cfg;
+        let cmd = Command::from_action(&self.vehicle, action);
+        let p0 = self.state.position;
+        let mut next =
+            controller::step(&self.vehicle, &cfg.aero, &self.state, &cmd, shared.dt, shared.substeps);
+        let d = &cfg.disturbances;
+        if d.jump_prob > 0.0 && self.rng.bernoulli(d.jump_prob) {
+            next.position += random_unit(&mut self.rng) * d.jump_size;
+        }
+        self.state = next;
+        self.step_count += 1;
+        let p1 = self.state.position;
+        let radius = self.vehicle.params.radius;
+
+        // Events along the segment p0 → p1: the target gate decides pass/miss; every gate's rim,
+        // the ground and the world box decide crashes.
+        let target = self.next_gate;
+        let mut crash = None;
+        let mut passed = false;
+        if !self.state.is_finite() {
+            crash = Some(CrashCause::NonFinite);
+        } else {
+            match self.track.gates[target].check_segment(&p0, &p1, radius, cfg.miss_radius) {
+                SegmentEvent::Passed { error } => {
+                    passed = true;
+                    self.stats.gate_error_sum += error;
+                    self.stats.gate_errors += 1;
+                }
+                SegmentEvent::Missed => crash = Some(CrashCause::MissedGate),
+                SegmentEvent::Collided => crash = Some(CrashCause::GateRim),
+                SegmentEvent::None => {}
+            }
+            if crash.is_none() && self.track.collides(&p0, &p1, radius) {
+                crash = Some(CrashCause::GateRim);
+            }
+            if crash.is_none() && self.track.outside_world(&p1, radius) {
+                crash = Some(if p1.z < radius { CrashCause::Ground } else { CrashCause::OutOfBounds });
+            }
+        }
+        if crash.is_some() {
+            passed = false;
+        }
+
+        let mut laps_done = false;
+        if passed {
+            self.gates_passed += 1;
+            if target + 1 == self.track.gates.len() {
+                self.complete_lap(shared.dt);
+                laps_done = cfg.max_laps > 0 && self.laps >= cfg.max_laps;
+            }
+            self.next_gate = (target + 1) % self.track.gates.len();
+        }
+
+        // Reward: progress toward the gate that was the target at the start of the step, perception
+        // toward the (possibly new) next gate.
+        let r = self.state.rotation();
+        let gate_distance = (self.track.gates[target].center - p1).norm();
+        let next_center = self.track.gates[self.next_gate].center;
+        let camera_angle = if self.state.is_finite() {
+            reward::camera_angle(&shared.camera.axis_world(&r), &p1, &next_center)
+        } else {
+            std::f64::consts::PI
+        };
+        let omega = self.state.body_rates;
+        let terms = reward::compute(
+            &cfg.reward,
+            &RewardInputs {
+                prev_gate_distance: self.prev_gate_distance,
+                gate_distance: if gate_distance.is_finite() {
+                    gate_distance
+                } else {
+                    self.prev_gate_distance
+                },
+                camera_angle,
+                action,
+                prev_action: &self.last_action,
+                body_rates: &if omega.iter().all(|x| x.is_finite()) { omega } else { Vector3::zeros() },
+                passed,
+                crashed: crash.is_some(),
+            },
+        );
+        self.prev_gate_distance = (next_center - p1).norm();
+        self.last_action = action.map(|x| if x.is_nan() { 0.0 } else { x.clamp(-1.0, 1.0) });
+        let total = terms.total();
+        self.stats.episode_return += total;
+        for (acc, t) in self.stats.reward_terms.iter_mut().zip(terms.as_array()) {
+            *acc += t;
+        }
+        self.stats.length = self.step_count;
+        self.stats.gates_passed = self.gates_passed;
+        self.stats.laps = self.laps;
+
+        let terminated = crash.is_some();
+        let truncated = !terminated && (laps_done || self.step_count >= cfg.max_steps);
+        if let Some(c) = crash {
+            self.stats.outcome = Outcome::Crashed(c);
+        } else if laps_done {
+            self.stats.outcome = Outcome::LapsCompleted;
+        } else if truncated {
+            self.stats.outcome = Outcome::TimeLimit;
+        }
+        if !terminated {
+            self.observe_frame(shared);
+        }
+        StepResult { reward: total, terms, terminated, truncated }
+    }
+
+    fn complete_lap(&mut self, dt: f64) {
+        let lap_time = (self.step_count - self.lap_start_step) as f64 * dt;
+        if self.laps == 0 {
+            self.stats.first_lap_time = Some(lap_time);
+        } else {
+            self.stats.later_lap_time_sum += lap_time;
+            self.stats.later_laps += 1;
+        }
+        self.laps += 1;
+        self.lap_start_step = self.step_count;
+    }
+
+    /// Pushes the current corner frame (noisy, with dropout and blackouts) into the history.
+    fn observe_frame(&mut self, shared: &EnvShared) {
+        let Some(history) = &mut self.history else { return };
+        let blackout = shared.cfg.disturbances.blackout_prob;
+        if blackout > 0.0 && self.rng.bernoulli(blackout) {
+            self.frame.fill(-1.0);
+        } else {
+            let r = self.state.rotation();
+            shared.camera.corner_observation(
+                &self.state.position,
+                &r,
+                &self.track.gates,
+                &mut self.rng,
+                true,
+                &mut self.frame,
+            );
+        }
+        history.push(&self.frame);
+    }
+
+    /// Writes the privileged (teacher/critic) observation.
+    pub fn write_teacher_obs(&self, out: &mut [f32]) {
+        debug_assert_eq!(out.len(), TEACHER_OBS_DIM);
+        let r: Matrix3<f64> = self.state.rotation();
+        teacher_observation(
+            &self.state.position,
+            &r,
+            &self.state.velocity,
+            &self.state.body_rates,
+            &self.track.gates[self.next_gate],
+            &self.last_action,
+            out,
+        );
+    }
+
+    /// Writes the student observation (H corner frames, oldest first). No-op unless `student_obs`.
+    pub fn write_student_obs(&self, out: &mut [f32]) {
+        if let Some(h) = &self.history {
+            h.write_chronological(out);
+        }
+    }
+}
+
+fn empty_stats(env_index: usize) -> EpisodeStats {
+    EpisodeStats {
+        env_index,
+        episode_return: 0.0,
+        length: 0,
+        gates_passed: 0,
+        laps: 0,
+        outcome: Outcome::TimeLimit,
+        first_lap_time: None,
+        later_lap_time_sum: 0.0,
+        later_laps: 0,
+        gate_error_sum: 0.0,
+        gate_errors: 0,
+        reward_terms: [0.0; 6],
+    }
+}
+
+fn random_unit(rng: &mut Rng) -> Vector3<f64> {
+    loop {
+        let v = Vector3::new(rng.normal(), rng.normal(), rng.normal());
+        let n = v.norm();
+        if n > 1e-9 {
+            return v / n;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vehicle::GRAVITY;
+
+    fn shared(max_steps: u32) -> EnvShared {
+        let cfg = EnvConfig { max_steps, student_obs: true, history: 3, ..EnvConfig::default() };
+        EnvShared::new(&cfg, Track::builtin("splits").unwrap()).unwrap()
+    }
+
+    fn hover_action(env: &Env) -> [f32; 4] {
+        Command { collective: GRAVITY, body_rates: Vector3::zeros() }.to_action(env.vehicle())
+    }
+
+    #[test]
+    fn hovering_runs_into_the_time_limit() {
+        let sh = shared(120);
+        let mut env = Env::new(&sh, 0, 1);
+        let a = hover_action(&env);
+        for i in 1..=120 {
+            let r = env.step(&sh, &a);
+            assert!(!r.terminated, "step {i}");
+            assert_eq!(r.truncated, i == 120);
+        }
+        assert_eq!(env.stats().outcome, Outcome::TimeLimit);
+        assert_eq!(env.stats().length, 120);
+    }
+
+    #[test]
+    fn cutting_the_motors_crashes_into_the_ground_with_the_penalty() {
+        let sh = shared(3000);
+        let mut env = Env::new(&sh, 0, 2);
+        let mut last = StepResult::default();
+        for _ in 0..300 {
+            last = env.step(&sh, &[-1.0, 0.0, 0.0, 0.0]);
+            if last.terminated {
+                break;
+            }
+        }
+        assert!(last.terminated && !last.truncated);
+        assert_eq!(env.stats().outcome, Outcome::Crashed(CrashCause::Ground));
+        assert_eq!(last.terms.crash, -sh.cfg.reward.crash);
+        let sum: f64 = env.stats().reward_terms.iter().sum();
+        assert!((sum - env.stats().episode_return).abs() < 1e-9);
+    }
+
+    #[test]
+    fn starts_stay_in_the_cube_and_above_the_ground() {
+        let sh = shared(10);
+        for i in 0..200 {
+            let env = Env::new(&sh, i, 3);
+            let d = env.state().position - sh.track.start_position;
+            assert!(d.x.abs() <= 0.5 && d.y.abs() <= 0.5 && d.z <= 0.5);
+            assert!(env.state().position.z >= 2.0 * sh.vehicle.params.radius);
+        }
+    }
+
+    #[test]
+    fn student_history_is_filled_from_the_camera() {
+        let sh = shared(10);
+        let env = Env::new(&sh, 0, 4);
+        let mut out = vec![0.0; sh.cfg.student_obs_dim()];
+        env.write_student_obs(&mut out);
+        let dim = sh.cfg.corner_dim();
+        // the two older frames are padding, the newest one sees gate 1 from the start
+        assert!(out[..2 * dim].iter().all(|x| *x == -1.0));
+        assert!(out[2 * dim..].iter().any(|x| *x >= 0.0));
+    }
+}

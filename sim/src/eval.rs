@@ -1,0 +1,162 @@
+//! The evaluation protocol of the paper (§4.1, DESIGN.md §7): N trials from starts uniform in the
+//! start cube, each until it completes `max_laps` laps or `max_steps` steps; success rate, mean gate
+//! error, lap times, returns and crash causes.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::SimError;
+use crate::env::{CrashCause, Disturbances, EnvConfig, EpisodeStats, Outcome};
+use crate::track::Track;
+use crate::vec_env::VecEnv;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    pub trials: usize,
+    pub max_laps: u32,
+    pub max_steps: u32,
+    pub seed: u64,
+    pub disturbances: Disturbances,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            trials: 100,
+            max_laps: 10,
+            max_steps: 3000,
+            seed: 1_000_003,
+            disturbances: Disturbances::default(),
+        }
+    }
+}
+
+/// Metrics over all trials. `None` where nothing was measured (e.g. no gate ever passed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalReport {
+    pub trials: usize,
+    /// % of trials that ended by the lap count or the time limit without a crash or missed gate
+    pub success_rate: f64,
+    /// mean distance to the gate centre over all gate passings, m
+    pub mean_gate_error: Option<f64>,
+    /// mean lap time over completed laps after the first, s
+    pub lap_time: Option<f64>,
+    /// mean time of the first lap (includes the start), s
+    pub first_lap_time: Option<f64>,
+    pub mean_return: f64,
+    pub mean_laps: f64,
+    pub mean_gates_passed: f64,
+    /// trials that ended in each crash cause
+    pub crash_causes: BTreeMap<String, usize>,
+    pub episodes: Vec<EpisodeStats>,
+}
+
+impl EvalReport {
+    pub fn from_episodes(episodes: Vec<EpisodeStats>) -> Self {
+        let n = episodes.len().max(1) as f64;
+        let mut crash_causes = BTreeMap::new();
+        let (mut ok, mut ge_sum, mut ge_n, mut lt_sum, mut lt_n, mut fl_sum, mut fl_n) =
+            (0, 0.0, 0, 0.0, 0, 0.0, 0);
+        for e in &episodes {
+            match e.outcome {
+                Outcome::Crashed(c) => *crash_causes.entry(c.name().to_string()).or_insert(0) += 1,
+                Outcome::TimeLimit | Outcome::LapsCompleted => ok += 1,
+            }
+            ge_sum += e.gate_error_sum;
+            ge_n += e.gate_errors;
+            lt_sum += e.later_lap_time_sum;
+            lt_n += e.later_laps;
+            if let Some(t) = e.first_lap_time {
+                fl_sum += t;
+                fl_n += 1;
+            }
+        }
+        let mean = |s: f64, c: u32| (c > 0).then(|| s / c as f64);
+        Self {
+            trials: episodes.len(),
+            success_rate: 100.0 * ok as f64 / n,
+            mean_gate_error: mean(ge_sum, ge_n),
+            lap_time: mean(lt_sum, lt_n),
+            first_lap_time: mean(fl_sum, fl_n),
+            mean_return: episodes.iter().map(|e| e.episode_return).sum::<f64>() / n,
+            mean_laps: episodes.iter().map(|e| e.laps as f64).sum::<f64>() / n,
+            mean_gates_passed: episodes.iter().map(|e| e.gates_passed as f64).sum::<f64>() / n,
+            crash_causes,
+            episodes,
+        }
+    }
+
+    /// A one-line summary: `SR 97.0% | MGE 0.31 m | LT 7.85 s (first 8.90 s) | return 123.4`.
+    pub fn summary(&self) -> String {
+        let opt =
+            |v: Option<f64>, unit: &str| v.map(|x| format!("{x:.2} {unit}")).unwrap_or_else(|| "-".into());
+        let crashes: Vec<String> = self.crash_causes.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        format!(
+            "SR {:.1}% | MGE {} | LT {} (first {}) | laps {:.2} | return {:.1} | crashes [{}]",
+            self.success_rate,
+            opt(self.mean_gate_error, "m"),
+            opt(self.lap_time, "s"),
+            opt(self.first_lap_time, "s"),
+            self.mean_laps,
+            self.mean_return,
+            crashes.join(" ")
+        )
+    }
+}
+
+/// A policy over a whole batch of environments: reads what it needs from the vec-env (privileged
+/// observations, student observations, or — for scripted pilots — the environments themselves) and
+/// writes E × 4 actions.
+pub trait BatchPolicy {
+    fn act(&mut self, env: &VecEnv, actions: &mut [f32]);
+}
+
+impl<F: FnMut(&VecEnv, &mut [f32])> BatchPolicy for F {
+    fn act(&mut self, env: &VecEnv, actions: &mut [f32]) {
+        self(env, actions)
+    }
+}
+
+/// The environment config evaluation runs under: the training config with the protocol's episode
+/// limits and disturbances.
+pub fn eval_env_config(cfg: &EnvConfig, eval: &EvalConfig) -> EnvConfig {
+    EnvConfig {
+        max_laps: eval.max_laps,
+        max_steps: eval.max_steps,
+        disturbances: eval.disturbances,
+        ..cfg.clone()
+    }
+}
+
+/// Runs `eval.trials` single-episode trials in parallel and reports the metrics.
+pub fn evaluate(
+    cfg: &EnvConfig,
+    track: Track,
+    eval: &EvalConfig,
+    policy: &mut impl BatchPolicy,
+) -> Result<EvalReport, SimError> {
+    if eval.trials == 0 {
+        return Err(SimError::Invalid { key: "eval.trials".into(), reason: "must be >= 1".into() });
+    }
+    let env_cfg = eval_env_config(cfg, eval);
+    let mut venv = VecEnv::with_track(&env_cfg, track, eval.trials, eval.seed)?.single_episode();
+    let mut actions = vec![0.0f32; eval.trials * 4];
+    let mut episodes = Vec::with_capacity(eval.trials);
+    while !venv.all_done() {
+        policy.act(&venv, &mut actions);
+        venv.step(&actions);
+        venv.drain_episodes_into(&mut episodes);
+    }
+    episodes.sort_by_key(|e| e.env_index);
+    Ok(EvalReport::from_episodes(episodes))
+}
+
+/// Counts of every crash cause, zeros included (for tables with fixed columns).
+pub fn crash_cause_columns(report: &EvalReport) -> Vec<(&'static str, usize)> {
+    CrashCause::ALL
+        .iter()
+        .map(|c| (c.name(), report.crash_causes.get(c.name()).copied().unwrap_or(0)))
+        .collect()
+}
