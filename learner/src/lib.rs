@@ -1,1 +1,32 @@
-//! `learner` — placeholder; filled by its issue.
+//! `learner` — bootfly's learning algorithms, independent of where experience comes from.
+//!
+//! - [`gae`]: generalised advantage estimation with terminated/truncated episode ends.
+//! - [`rollout`]: the [`RolloutBatch`] buffer and the [`RolloutSource`] trait — the source/sink
+//!   boundary. Algorithms pull batches from a source; the in-process source drives a
+//!   `sim::VecEnv`, a gRPC source will decode remote actors' batches into the same struct.
+//! - [`ppo`]: PPO after CleanRL's continuous-control script (clipped surrogate, clipped value
+//!   loss, entropy bonus, per-network global grad-norm clipping, per-minibatch advantage
+//!   normalisation, Adam ε = 1e-5), with separate actor/critic learning rates, a mutable clip
+//!   range and a freezable actor ([`PpoHyper`]) for Algorithm 1 and PIRLNav, and an optional
+//!   asymmetric critic (the critic's input is the batch's privileged `critic_obs`).
+//! - [`teacher`]: Phase I — `teacher::train` runs PPO on a track with checkpoints and metrics.
+//! - [`checkpoint`]: save/restore a learner (weights, normalisers, Adam state, RNG, counters).
+//!
+//! Invariant: nothing here names a burn backend; callers hand in a `Device`.
+
+pub mod checkpoint;
+pub mod error;
+pub mod eval;
+pub mod gae;
+pub mod ppo;
+pub mod reward_norm;
+pub mod rollout;
+pub mod teacher;
+pub mod vec_source;
+
+pub use error::LearnerError;
+pub use eval::evaluate_policy;
+pub use ppo::{PpoConfig, PpoHyper, PpoLearner, UpdateStats};
+pub use rollout::{BatchMeta, EpisodeInfo, RolloutBatch, RolloutSource, SourceSpec};
+pub use teacher::{TeacherConfig, TeacherOutcome, TrainOptions};
+pub use vec_source::{ActorInput, VecEnvSource};

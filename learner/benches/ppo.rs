@@ -1,0 +1,86 @@
+//! PPO update throughput (teacher MLP and TCN student with asymmetric critic) and policy
+//! inference latency, on synthetic batches of the real shapes.
+//!
+//! `cargo bench -p learner --bench ppo`; samples/s = Throughput::Elements / time.
+//! Set `RAYON_NUM_THREADS=1` to match how training runs (burn gained nothing from 2 threads).
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use learner::{PpoConfig, PpoLearner, RolloutBatch};
+use policy::burn::tensor::Device;
+use policy::{ActorConfig, CriticConfig, Policy};
+use sim::Rng;
+
+const PRIV: usize = 34;
+
+fn synthetic_batch(t_len: usize, n_envs: usize, obs_dim: usize, seed: u64) -> RolloutBatch {
+    let mut rng = Rng::new(seed);
+    let mut u = |lo: f64, hi: f64| rng.range(lo, hi) as f32;
+    let n = t_len * n_envs;
+    let mut b = RolloutBatch::with_capacity(t_len, n_envs, obs_dim, PRIV, 4);
+    b.t_len = t_len;
+    b.n_envs = n_envs;
+    b.actor_obs = (0..n * obs_dim).map(|_| u(-1.0, 1.0)).collect();
+    b.critic_obs = (0..n * PRIV).map(|_| u(-3.0, 3.0)).collect();
+    b.actions = (0..n * 4).map(|_| u(-1.0, 1.0)).collect();
+    b.logp = (0..n).map(|_| u(-5.0, -3.0)).collect();
+    b.rewards = (0..n).map(|_| u(-0.1, 0.3)).collect();
+    b.terminated = (0..n).map(|_| u(0.0, 1.0) < 0.002).collect();
+    b.truncated = vec![false; n];
+    b.last_critic_obs = (0..n_envs * PRIV).map(|_| u(-3.0, 3.0)).collect();
+    b
+}
+
+fn bench_update(c: &mut Criterion) {
+    let device = Device::flex();
+    let mut g = c.benchmark_group("ppo_update");
+    g.sample_size(10);
+
+    // Teacher: 16384 samples, one epoch of 4 minibatches of 4096.
+    let teacher_cfg = PpoConfig { epochs: 1, minibatches: 4, ..PpoConfig::default() };
+    let batch = synthetic_batch(128, 128, PRIV, 1);
+    let mut ppo = PpoLearner::new(
+        teacher_cfg,
+        ActorConfig::teacher(PRIV),
+        CriticConfig::privileged(PRIV),
+        128,
+        1,
+        &device,
+    )
+    .unwrap();
+    g.throughput(Throughput::Elements(batch.len() as u64));
+    g.bench_function("teacher_mlp_16384x1_mb4096", |bch| bch.iter(|| ppo.update(&batch).unwrap()));
+
+    // Student: TCN over 32 corner frames, asymmetric MLP critic; 2048 samples, 4 × 512.
+    let student_cfg = PpoConfig { epochs: 1, minibatches: 4, ..PpoConfig::default() };
+    let actor = ActorConfig::student_corners(32);
+    let batch = synthetic_batch(32, 64, actor.obs_dim(), 2);
+    let mut ppo =
+        PpoLearner::new(student_cfg, actor, CriticConfig::privileged(PRIV), 64, 2, &device).unwrap();
+    g.throughput(Throughput::Elements(batch.len() as u64));
+    g.bench_function("student_tcn_h32_2048x1_mb512", |bch| bch.iter(|| ppo.update(&batch).unwrap()));
+    g.finish();
+}
+
+fn bench_inference(c: &mut Criterion) {
+    let device = Device::flex();
+    let mut g = c.benchmark_group("inference");
+    for (name, cfg, n) in [
+        ("teacher_b128", ActorConfig::teacher(PRIV), 128usize),
+        ("teacher_b256", ActorConfig::teacher(PRIV), 256),
+        ("student_tcn_h32_b256", ActorConfig::student_corners(32), 256),
+    ] {
+        let policy = Policy::new(&cfg, 1, &device).unwrap();
+        let mut rng = Rng::new(3);
+        let obs: Vec<f32> = (0..n * cfg.obs_dim()).map(|_| rng.range(-1.0, 1.0) as f32).collect();
+        let mut acts = vec![0.0; n * 4];
+        let mut logp = vec![0.0; n];
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(name, |b| {
+            b.iter(|| policy.act(&obs, n, Some(&mut rng), &mut acts, &mut logp).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_update, bench_inference);
+criterion_main!(benches);

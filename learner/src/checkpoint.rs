@@ -1,0 +1,158 @@
+//! Saving and restoring a [`PpoLearner`]: weights, normalisers, optimiser state, schedule state
+//! and RNG, so a resumed run continues where it stopped.
+//!
+//! A checkpoint is a directory:
+//! - `policy.bin` — the actor as a [`Policy`] (config, observation statistics, weights);
+//! - `critic.bin`, `critic_norm.bin` — critic weights (burnpack) and its input statistics;
+//! - `optim_actor.bpk`, `optim_critic.bpk` — Adam moments (burn's optimiser record);
+//! - `learner.json` — version, run-time hyper-parameters, RNG, reward normaliser, configs.
+//!
+//! It is written to a sibling temp directory and renamed into place, so a crash mid-write leaves
+//! the previous checkpoint intact.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use burn::tensor::{Bytes, Device};
+use policy::burn;
+use policy::{Critic, CriticConfig, Policy, RunningNorm, module_from_bytes, module_to_bytes};
+use serde::{Deserialize, Serialize};
+use sim::Rng;
+
+use crate::error::LearnerError;
+use crate::ppo::{PpoConfig, PpoHyper, PpoLearner};
+use crate::reward_norm::RewardNormState;
+
+#[derive(Serialize, Deserialize)]
+struct LearnerState {
+    version: u64,
+    hyper: PpoHyper,
+    rng: [u64; 4],
+    reward_norm: Option<RewardNormState>,
+    ppo: PpoConfig,
+    critic: CriticConfig,
+    n_envs: usize,
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> {
+    fs::write(path, bytes).map_err(|e| LearnerError::io(path, e))
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, LearnerError> {
+    fs::read(path).map_err(|e| LearnerError::io(path, e))
+}
+
+fn bad(path: &Path, reason: impl ToString) -> LearnerError {
+    LearnerError::Checkpoint { path: path.display().to_string(), reason: reason.to_string() }
+}
+
+/// Write `files` into `dir` atomically (temp dir + rename).
+pub fn write_dir_atomic(dir: &Path, files: &[(&str, Vec<u8>)]) -> Result<(), LearnerError> {
+    let name = dir
+        .file_name()
+        .ok_or_else(|| bad(dir, "checkpoint path has no file name"))?
+        .to_string_lossy()
+        .into_owned();
+    let parent = dir.parent().map(Path::to_path_buf).unwrap_or_default();
+    if !parent.as_os_str().is_empty() {
+        fs::create_dir_all(&parent).map_err(|e| LearnerError::io(&parent, e))?;
+    }
+    let tmp: PathBuf = parent.join(format!(".{name}.tmp"));
+    let old: PathBuf = parent.join(format!(".{name}.old"));
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp).map_err(|e| LearnerError::io(&tmp, e))?;
+    }
+    fs::create_dir_all(&tmp).map_err(|e| LearnerError::io(&tmp, e))?;
+    for (file, bytes) in files {
+        write(&tmp.join(file), bytes)?;
+    }
+    if old.exists() {
+        fs::remove_dir_all(&old).map_err(|e| LearnerError::io(&old, e))?;
+    }
+    if dir.exists() {
+        fs::rename(dir, &old).map_err(|e| LearnerError::io(dir, e))?;
+    }
+    fs::rename(&tmp, dir).map_err(|e| LearnerError::io(dir, e))?;
+    if old.exists() {
+        fs::remove_dir_all(&old).map_err(|e| LearnerError::io(&old, e))?;
+    }
+    Ok(())
+}
+
+impl PpoLearner {
+    /// The checkpoint files of this learner (plus any `extra` files the caller adds).
+    pub fn checkpoint_files(&self) -> Result<Vec<(&'static str, Vec<u8>)>, LearnerError> {
+        let mut critic_norm = Vec::new();
+        self.critic_norm.write_bytes(&mut critic_norm);
+        let state = LearnerState {
+            version: self.version,
+            hyper: self.hyper.clone(),
+            rng: self.rng.state(),
+            reward_norm: self.reward_norm.as_ref().map(|r| r.state()),
+            ppo: self.config().clone(),
+            critic: self.critic_config().clone(),
+            n_envs: self.n_envs(),
+        };
+        let opt = |o: &burn::optim::ModuleOptimizer| {
+            o.into_bytes()
+                .map(|b| b.to_vec())
+                .map_err(|e| LearnerError::Checkpoint { path: "optimizer".into(), reason: e.to_string() })
+        };
+        Ok(vec![
+            ("policy.bin", self.policy()?.to_bytes()?),
+            ("critic.bin", module_to_bytes(&self.critic)?),
+            ("critic_norm.bin", critic_norm),
+            ("optim_actor.bpk", opt(&self.opt_actor)?),
+            ("optim_critic.bpk", opt(&self.opt_critic)?),
+            (
+                "learner.json",
+                serde_json::to_vec_pretty(&state).map_err(|e| bad(Path::new("learner.json"), e))?,
+            ),
+        ])
+    }
+
+    /// Save to `dir` (replacing what is there, atomically).
+    pub fn save(&self, dir: &Path) -> Result<(), LearnerError> {
+        write_dir_atomic(dir, &self.checkpoint_files()?)
+    }
+
+    /// Restore a learner saved with [`save`](Self::save); `device` is the plain device.
+    pub fn load(dir: &Path, device: &Device) -> Result<Self, LearnerError> {
+        let state_path = dir.join("learner.json");
+        let state: LearnerState =
+            serde_json::from_slice(&read(&state_path)?).map_err(|e| bad(&state_path, e))?;
+        let policy = Policy::from_bytes(&read(&dir.join("policy.bin"))?, device)?;
+        let critic_path = dir.join("critic.bin");
+        let skeleton = Critic::new(&state.critic, &mut Rng::new(0), device)?;
+        let critic = module_from_bytes(skeleton, &read(&critic_path)?)?;
+        let (critic_norm, _) = RunningNorm::read_bytes(&read(&dir.join("critic_norm.bin"))?)?;
+        let mut learner = PpoLearner::from_parts(
+            state.ppo.clone(),
+            policy.config().clone(),
+            state.critic.clone(),
+            policy.actor().clone(),
+            critic,
+            policy.obs_norm().clone(),
+            state.n_envs,
+            0,
+            device,
+        )?;
+        *learner.critic_norm_mut() = critic_norm;
+        let load_opt = |name: &str, o: burn::optim::ModuleOptimizer| {
+            let p = dir.join(name);
+            let bytes = read(&p)?;
+            o.from_bytes(Bytes::from_bytes_vec(bytes)).map_err(|e| bad(&p, e))
+        };
+        learner.opt_actor = load_opt("optim_actor.bpk", learner.opt_actor.clone())?;
+        learner.opt_critic = load_opt("optim_critic.bpk", learner.opt_critic.clone())?;
+        learner.version = state.version;
+        learner.hyper = state.hyper;
+        learner.rng = Rng::from_state(state.rng);
+        match (&mut learner.reward_norm, &state.reward_norm) {
+            (Some(rn), Some(s)) => rn.restore(s)?,
+            (None, None) => {}
+            _ => return Err(bad(&state_path, "reward normalisation setting changed")),
+        }
+        Ok(learner)
+    }
+}

@@ -1,0 +1,359 @@
+//! Phase I: train the state-based teacher with PPO on one track.
+//!
+//! The loop is the generic on-policy one — publish policy → pull a rollout from the source →
+//! update — with the in-process [`VecEnvSource`]. It writes, under `out_dir` when given:
+//! `config.toml` (the resolved config), `metrics.jsonl` (one line per iteration, CleanRL metric
+//! names), `checkpoint/` (see [`crate::checkpoint`]; replaced every `checkpoint_every`
+//! iterations and at the end) and `policy.bin` (the final teacher).
+
+use std::fs;
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use policy::burn::tensor::Device;
+use policy::{ActorConfig, CriticConfig, Policy};
+use serde::{Deserialize, Serialize};
+use sim::{EnvConfig, EvalConfig, EvalReport, TEACHER_OBS_DIM, Track, VecEnv};
+
+use crate::checkpoint::write_dir_atomic;
+use crate::error::LearnerError;
+use crate::eval::evaluate_policy;
+use crate::ppo::{PpoConfig, PpoLearner, UpdateStats};
+use crate::rollout::{RolloutBatch, RolloutSource};
+use crate::vec_source::{ActorInput, VecEnvSource};
+
+/// Everything a teacher run needs. `TeacherConfig::default()` is SplitS, nominal vehicle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeacherConfig {
+    pub env: EnvConfig,
+    pub num_envs: usize,
+    /// Steps per env per rollout; a batch is `num_envs × rollout_steps` samples.
+    pub rollout_steps: usize,
+    /// Budget in env steps (the run stops at the first iteration boundary past it).
+    pub total_steps: u64,
+    pub seed: u64,
+    /// Linear decay of both learning rates to 0 over the budget (CleanRL `anneal_lr`).
+    pub anneal_lr: bool,
+    pub ppo: PpoConfig,
+    pub actor: ActorConfig,
+    pub critic: CriticConfig,
+    /// Iterations between checkpoints (0: only at the end).
+    pub checkpoint_every: usize,
+    /// Iterations between evaluations with the protocol below (0: only at the end when
+    /// `eval.trials > 0`).
+    pub eval_every: usize,
+    pub eval: EvalConfig,
+}
+
+impl Default for TeacherConfig {
+    fn default() -> Self {
+        let ppo = PpoConfig { epochs: 5, minibatches: 4, ..PpoConfig::default() };
+        Self {
+            env: EnvConfig::default(),
+            num_envs: 128,
+            rollout_steps: 128,
+            total_steps: 20_000_000,
+            seed: 1,
+            anneal_lr: true,
+            ppo,
+            actor: ActorConfig::teacher(TEACHER_OBS_DIM),
+            critic: CriticConfig::privileged(TEACHER_OBS_DIM),
+            checkpoint_every: 50,
+            eval_every: 0,
+            eval: EvalConfig::default(),
+        }
+    }
+}
+
+impl TeacherConfig {
+    pub fn validate(&self) -> Result<(), LearnerError> {
+        self.env.validate().map_err(|e| LearnerError::Sim(e.to_string()))?;
+        self.ppo.validate()?;
+        self.actor.validate()?;
+        if self.actor.obs_dim() != TEACHER_OBS_DIM || self.critic.obs_dim() != TEACHER_OBS_DIM {
+            return Err(LearnerError::Config {
+                key: "actor/critic",
+                reason: format!("teacher networks take the {TEACHER_OBS_DIM}-d privileged state"),
+            });
+        }
+        if self.num_envs == 0 || self.rollout_steps == 0 {
+            return Err(LearnerError::Config {
+                key: "num_envs",
+                reason: "num_envs and rollout_steps must be ≥ 1".into(),
+            });
+        }
+        Ok(())
+    }
+
+    pub fn batch_size(&self) -> usize {
+        self.num_envs * self.rollout_steps
+    }
+}
+
+/// Episode statistics over one iteration's finished episodes (`charts/…`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSummary {
+    pub episodes: usize,
+    pub mean_return: f64,
+    pub mean_length: f64,
+    pub mean_gates: f64,
+    pub mean_laps: f64,
+    pub crash_rate: f64,
+}
+
+impl EpisodeSummary {
+    pub fn from_batch(b: &RolloutBatch) -> Self {
+        let n = b.episodes.len();
+        if n == 0 {
+            return Self::default();
+        }
+        let f = n as f64;
+        let sum = |g: &dyn Fn(&crate::EpisodeInfo) -> f64| b.episodes.iter().map(g).sum::<f64>() / f;
+        Self {
+            episodes: n,
+            mean_return: sum(&|e| e.ret),
+            mean_length: sum(&|e| e.length as f64),
+            mean_gates: sum(&|e| e.gates_passed as f64),
+            mean_laps: sum(&|e| e.laps as f64),
+            crash_rate: sum(&|e| e.crashed as u8 as f64),
+        }
+    }
+}
+
+/// One line of `metrics.jsonl`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct IterationReport {
+    pub iteration: u64,
+    /// `global_step`: env steps consumed so far.
+    pub env_steps: u64,
+    pub wall_s: f64,
+    /// `charts/SPS` over the run.
+    pub sps: f64,
+    pub collect_s: f64,
+    pub update_s: f64,
+    pub lr_actor: f64,
+    pub lr_critic: f64,
+    pub episodes: EpisodeSummary,
+    pub update: UpdateStats,
+    pub eval: Option<EvalReport>,
+}
+
+/// What a finished run hands back.
+pub struct TeacherOutcome {
+    pub learner: PpoLearner,
+    pub policy: Policy,
+    pub env_steps: u64,
+    pub iterations: u64,
+    pub wall_s: f64,
+    pub final_eval: Option<EvalReport>,
+}
+
+/// Counters a resumed run continues from (saved as `train.json` inside the checkpoint).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+struct TrainState {
+    iteration: u64,
+    env_steps: u64,
+    wall_s: f64,
+    source_rng: [u64; 4],
+}
+
+/// Options that are not part of the experiment's definition.
+pub struct TrainOptions<'a> {
+    pub out_dir: Option<&'a Path>,
+    /// Continue from a checkpoint directory written by an earlier run.
+    pub resume: Option<&'a Path>,
+    /// Plain device (the learner uses `.autodiff()` on it).
+    pub device: Device,
+    /// Called after every iteration (logging, progress bars, tests).
+    pub on_iteration: Option<&'a mut dyn FnMut(&IterationReport)>,
+}
+
+fn strip_evaluation_episodes(mut r: EvalReport) -> EvalReport {
+    // Per-episode rows make metrics lines huge; the summary is what the log needs.
+    r.episodes.clear();
+    r
+}
+
+/// Train a teacher on `cfg.env.track` until `cfg.total_steps` env steps.
+pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherOutcome, LearnerError> {
+    cfg.validate()?;
+    let track = Track::builtin(&cfg.env.track).map_err(|e| LearnerError::Sim(e.to_string()))?;
+    let mut env_cfg = cfg.env.clone();
+    env_cfg.student_obs = false;
+
+    let (mut learner, mut state) = match opts.resume {
+        Some(dir) => {
+            let learner = PpoLearner::load(dir, &opts.device)?;
+            let p = dir.join("train.json");
+            let bytes = fs::read(&p).map_err(|e| LearnerError::io(&p, e))?;
+            let state: TrainState = serde_json::from_slice(&bytes).map_err(|e| LearnerError::Checkpoint {
+                path: p.display().to_string(),
+                reason: e.to_string(),
+            })?;
+            (learner, state)
+        }
+        None => (
+            PpoLearner::new(
+                cfg.ppo.clone(),
+                cfg.actor.clone(),
+                cfg.critic.clone(),
+                cfg.num_envs,
+                cfg.seed,
+                &opts.device,
+            )?,
+            TrainState::default(),
+        ),
+    };
+    // A resumed run's envs restart from fresh episodes: episode state is not checkpointed (the
+    // seed is shifted so it does not replay the first run's starts).
+    let env_seed = cfg.seed.wrapping_add(state.iteration.wrapping_mul(0x9E37_79B9));
+    let venv = VecEnv::with_track(&env_cfg, track.clone(), cfg.num_envs, env_seed)
+        .map_err(|e| LearnerError::Sim(e.to_string()))?;
+    let mut source = VecEnvSource::new(venv, cfg.rollout_steps, ActorInput::Teacher, cfg.seed)?;
+    if opts.resume.is_some() {
+        source.set_rng_state(state.source_rng);
+    }
+
+    let mut metrics = match opts.out_dir {
+        Some(dir) => {
+            fs::create_dir_all(dir).map_err(|e| LearnerError::io(dir, e))?;
+            let toml = toml::to_string_pretty(cfg)
+                .map_err(|e| LearnerError::Config { key: "config", reason: e.to_string() })?;
+            let p = dir.join("config.toml");
+            fs::write(&p, toml).map_err(|e| LearnerError::io(&p, e))?;
+            let p = dir.join("metrics.jsonl");
+            Some((
+                fs::OpenOptions::new()
+                    .create(true)
+                    .append(true)
+                    .open(&p)
+                    .map_err(|e| LearnerError::io(&p, e))?,
+                p,
+            ))
+        }
+        None => None,
+    };
+
+    let spec = source.spec();
+    let mut batch = RolloutBatch::with_capacity(
+        spec.t_len,
+        spec.n_envs,
+        spec.actor_obs_dim,
+        spec.critic_obs_dim,
+        spec.action_dim,
+    );
+    let batch_size = cfg.batch_size() as u64;
+    let started = Instant::now();
+    let wall0 = state.wall_s;
+    let save = |learner: &PpoLearner, state: &TrainState| -> Result<(), LearnerError> {
+        let Some(dir) = opts.out_dir else {
+            return Ok(());
+        };
+        let mut files = learner.checkpoint_files()?;
+        files.push((
+            "train.json",
+            serde_json::to_vec_pretty(state)
+                .map_err(|e| LearnerError::Checkpoint { path: "train.json".into(), reason: e.to_string() })?,
+        ));
+        write_dir_atomic(&dir.join("checkpoint"), &files)
+    };
+
+    // Warm up the observation statistics on one rollout before the first update, so the first
+    // gradient steps do not see raw positions and velocities (those samples count).
+    if state.iteration == 0 && learner.version() == 0 {
+        source.set_policy(&learner.policy()?, 0)?;
+        source.next_rollout(&mut batch)?;
+        learner.update_normalizers(&batch)?;
+        state.env_steps += batch_size;
+    }
+
+    let mut last_eval = None;
+    while state.env_steps < cfg.total_steps {
+        let t0 = Instant::now();
+        if cfg.anneal_lr {
+            let frac = 1.0 - state.env_steps as f64 / cfg.total_steps as f64;
+            learner.hyper.lr_actor = cfg.ppo.lr_actor * frac;
+            learner.hyper.lr_critic = cfg.ppo.lr_critic * frac;
+        }
+        source.set_policy(&learner.policy()?, learner.version())?;
+        source.next_rollout(&mut batch)?;
+        let t1 = Instant::now();
+        let update = learner.update(&batch)?;
+        let t2 = Instant::now();
+        state.iteration += 1;
+        state.env_steps += batch_size;
+        state.wall_s = wall0 + started.elapsed().as_secs_f64();
+        state.source_rng = source.rng_state();
+
+        let want_eval =
+            cfg.eval.trials > 0 && cfg.eval_every > 0 && state.iteration % cfg.eval_every as u64 == 0;
+        let eval = if want_eval {
+            let r =
+                evaluate_policy(&learner.policy()?, ActorInput::Teacher, &env_cfg, track.clone(), &cfg.eval)?;
+            last_eval = Some(r.clone());
+            Some(strip_evaluation_episodes(r))
+        } else {
+            None
+        };
+        let report = IterationReport {
+            iteration: state.iteration,
+            env_steps: state.env_steps,
+            wall_s: state.wall_s,
+            sps: (state.env_steps as f64) / state.wall_s.max(1e-9),
+            collect_s: (t1 - t0).as_secs_f64(),
+            update_s: (t2 - t1).as_secs_f64(),
+            lr_actor: learner.hyper.lr_actor,
+            lr_critic: learner.hyper.lr_critic,
+            episodes: EpisodeSummary::from_batch(&batch),
+            update,
+            eval,
+        };
+        if let Some((file, path)) = metrics.as_mut() {
+            let mut line = serde_json::to_vec(&report).map_err(|e| LearnerError::Checkpoint {
+                path: path.display().to_string(),
+                reason: e.to_string(),
+            })?;
+            line.push(b'\n');
+            file.write_all(&line).map_err(|e| LearnerError::io(path, e))?;
+        }
+        if let Some(cb) = opts.on_iteration.as_mut() {
+            cb(&report);
+        }
+        if cfg.checkpoint_every > 0 && state.iteration % cfg.checkpoint_every as u64 == 0 {
+            save(&learner, &state)?;
+        }
+    }
+
+    let policy = learner.policy()?;
+    let final_eval = if cfg.eval.trials > 0 {
+        match last_eval {
+            Some(r) if cfg.eval_every > 0 && state.iteration % cfg.eval_every as u64 == 0 => Some(r),
+            _ => Some(evaluate_policy(&policy, ActorInput::Teacher, &env_cfg, track, &cfg.eval)?),
+        }
+    } else {
+        None
+    };
+    save(&learner, &state)?;
+    if let Some(dir) = opts.out_dir {
+        let p = dir.join("policy.bin");
+        fs::write(&p, policy.to_bytes()?).map_err(|e| LearnerError::io(&p, e))?;
+        if let Some(r) = &final_eval {
+            let p = dir.join("eval.json");
+            let json = serde_json::to_vec_pretty(r).map_err(|e| LearnerError::Checkpoint {
+                path: p.display().to_string(),
+                reason: e.to_string(),
+            })?;
+            fs::write(&p, json).map_err(|e| LearnerError::io(&p, e))?;
+        }
+    }
+    Ok(TeacherOutcome {
+        learner,
+        policy,
+        env_steps: state.env_steps,
+        iterations: state.iteration,
+        wall_s: state.wall_s,
+        final_eval,
+    })
+}

@@ -1,0 +1,87 @@
+//! The Gaussian actor: a network body whose tanh-squashed output is the action mean, plus a
+//! learned, state-independent log-std.
+
+use burn::module::{Module, Param};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+use sim::Rng;
+
+use crate::error::PolicyError;
+use crate::init;
+use crate::net::{Net, NetConfig};
+
+/// Everything needed to rebuild an actor's architecture.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActorConfig {
+    pub net: NetConfig,
+    /// 4 for collective thrust + body rates.
+    pub action_dim: usize,
+    /// Initial log-std (CleanRL: 0). Fine-tuning starts small so exploration does not wreck a
+    /// pretrained policy (DESIGN §8).
+    pub init_log_std: f32,
+    /// Normalise observations with running statistics before the network.
+    pub normalize_obs: bool,
+}
+
+impl ActorConfig {
+    /// The paper's teacher: MLP 2×256 on the privileged state.
+    pub fn teacher(obs_dim: usize) -> Self {
+        Self { net: NetConfig::mlp(obs_dim), action_dim: 4, init_log_std: 0.0, normalize_obs: true }
+    }
+
+    /// The paper's corner student: TCN over `history` frames of 32 corner coordinates.
+    pub fn student_corners(history: usize) -> Self {
+        Self { net: NetConfig::tcn_corners(history), action_dim: 4, init_log_std: 0.0, normalize_obs: true }
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        self.net.input_dim()
+    }
+
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        if self.action_dim == 0 {
+            return Err(PolicyError::Config { key: "actor.action_dim", reason: "must be ≥ 1".into() });
+        }
+        if !self.init_log_std.is_finite() {
+            return Err(PolicyError::Config { key: "actor.init_log_std", reason: "must be finite".into() });
+        }
+        self.net.validate()
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct Actor {
+    pub net: Net,
+    pub log_std: Param<Tensor<1>>,
+}
+
+impl Actor {
+    pub fn new(cfg: &ActorConfig, rng: &mut Rng, device: &Device) -> Result<Self, PolicyError> {
+        cfg.validate()?;
+        let net = Net::new(&cfg.net, cfg.action_dim, init::POLICY_HEAD_GAIN, rng, device)?;
+        let log_std = Param::from_tensor(Tensor::full([cfg.action_dim], cfg.init_log_std, device));
+        Ok(Self { net, log_std })
+    }
+
+    /// Action mean in [-1, 1]: `[B, obs_dim]` (normalised) → `[B, action_dim]`.
+    pub fn mean(&self, obs: Tensor<2>) -> Tensor<2> {
+        self.net.forward(obs).tanh()
+    }
+
+    pub fn log_std(&self) -> Tensor<1> {
+        self.log_std.val()
+    }
+
+    /// Replace the log-std (keeping its parameter id, so optimiser state stays attached).
+    pub fn with_log_std(mut self, values: &[f32]) -> Result<Self, PolicyError> {
+        let n = self.log_std.dims()[0];
+        PolicyError::check_len("log_std", n, values.len())?;
+        let data = TensorData::new(values.to_vec(), [n]);
+        self.log_std = self.log_std.map(|old| {
+            let require_grad = old.is_require_grad();
+            Tensor::from_data(data, &old.device()).set_require_grad(require_grad)
+        });
+        Ok(self)
+    }
+}

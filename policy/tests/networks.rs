@@ -1,0 +1,217 @@
+//! Network-level tests: shapes, causality, determinism, byte round-trips, the Gaussian head and
+//! an overfit run that proves the autodiff + optimiser wiring.
+
+use policy::burn::module::Module;
+use policy::burn::optim::{AdamConfig, GradientsParams};
+use policy::burn::tensor::{Device, Tensor, TensorData};
+use policy::{
+    Activation, Actor, ActorConfig, Critic, CriticConfig, NetConfig, Policy, RunningNorm, TcnConfig,
+    TcnEncoder, gaussian,
+};
+use sim::Rng;
+
+fn dev() -> Device {
+    Device::flex()
+}
+
+fn data(n: usize, seed: u64) -> Vec<f32> {
+    let mut rng = Rng::new(seed);
+    (0..n).map(|_| rng.range(-1.0, 1.0) as f32).collect()
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().unwrap()
+}
+
+#[test]
+fn teacher_and_critic_shapes() {
+    let d = dev();
+    let mut rng = Rng::new(1);
+    let actor = Actor::new(&ActorConfig::teacher(34), &mut rng, &d).unwrap();
+    let critic = Critic::new(&CriticConfig::privileged(34), &mut rng, &d).unwrap();
+    let x = Tensor::<2>::from_data(TensorData::new(data(5 * 34, 2), [5, 34]), &d);
+    let m = actor.mean(x.clone());
+    assert_eq!(m.dims(), [5, 4]);
+    assert!(to_vec(m).iter().all(|v| v.abs() < 1.0));
+    assert_eq!(critic.value(x).dims(), [5]);
+    // 34·256 + 256 + 256·256 + 256 + 256·4 + 4 + 4 (log-std).
+    assert_eq!(actor.num_params(), 34 * 256 + 256 + 256 * 256 + 256 + 256 * 4 + 4 + 4);
+}
+
+#[test]
+fn tcn_shapes_for_every_history_length() {
+    let d = dev();
+    for h in [2usize, 4, 8, 16, 32, 64] {
+        let cfg = ActorConfig::student_corners(h);
+        let actor = Actor::new(&cfg, &mut Rng::new(3), &d).unwrap();
+        let x = Tensor::<2>::from_data(TensorData::new(data(3 * h * 32, 4), [3, h * 32]), &d);
+        assert_eq!(actor.mean(x).dims(), [3, 4], "H={h}");
+    }
+}
+
+#[test]
+fn tcn_is_causal_in_time() {
+    let d = dev();
+    let cfg = TcnConfig::corners(16);
+    let enc = TcnEncoder::new(&cfg, &mut Rng::new(5), &d).unwrap();
+    let (h, f) = (16, 32);
+    let base = data(h * f, 6);
+    let feats = |x: &[f32]| {
+        let t = Tensor::<2>::from_data(TensorData::new(x.to_vec(), [1, h * f]), &d);
+        to_vec(enc.conv_features(0, t)) // [1, C, H] row-major
+    };
+    let f0 = feats(&base);
+    let c = cfg.channels;
+    for t_changed in [0usize, 7, 15] {
+        let mut x = base.clone();
+        for v in &mut x[t_changed * f..(t_changed + 1) * f] {
+            *v += 0.5;
+        }
+        let f1 = feats(&x);
+        for ch in 0..c {
+            for t in 0..h {
+                let (a, b) = (f0[ch * h + t], f1[ch * h + t]);
+                if t < t_changed {
+                    assert_eq!(a, b, "step {t} saw the future change at {t_changed}");
+                }
+            }
+        }
+        let changed_at_t = (0..c).any(|ch| f0[ch * h + t_changed] != f1[ch * h + t_changed]);
+        assert!(changed_at_t, "step {t_changed} must see its own input");
+    }
+}
+
+#[test]
+fn two_stream_tcn_concatenates_embeddings() {
+    let d = dev();
+    let tcn = TcnConfig { streams: vec![32, 128], ..TcnConfig::corners(8) };
+    let enc = TcnEncoder::new(&tcn, &mut Rng::new(1), &d).unwrap();
+    let x = Tensor::<2>::from_data(TensorData::new(data(2 * 8 * 160, 1), [2, 8 * 160]), &d);
+    assert_eq!(enc.forward(x).dims(), [2, 256]);
+}
+
+/// Same seed → same weights (compared through outputs: burn's parameter ids, which the bytes
+/// carry, are random per process).
+#[test]
+fn same_seed_same_network() {
+    let d = dev();
+    let cfg = ActorConfig::student_corners(4);
+    let obs = data(3 * cfg.obs_dim(), 5);
+    let out = |seed| {
+        let p = Policy::new(&cfg, seed, &d).unwrap();
+        let mut a = vec![0.0; 12];
+        p.mean_actions(&obs, 3, &mut a).unwrap();
+        a
+    };
+    assert!(out(9) == out(9), "same seed must give the same network");
+    assert!(out(9) != out(10), "different seeds must differ");
+}
+
+#[test]
+fn policy_bytes_round_trip() {
+    let d = dev();
+    for cfg in [ActorConfig::teacher(34), ActorConfig::student_corners(8)] {
+        let n_obs = cfg.obs_dim();
+        let mut norm = RunningNorm::new(n_obs);
+        norm.update(&data(10 * n_obs, 7), 10).unwrap();
+        let mut rng = Rng::new(2);
+        let actor = Actor::new(&cfg, &mut rng, &d).unwrap().with_log_std(&[-0.5, -1.0, 0.0, 0.3]).unwrap();
+        let p = Policy::from_parts(cfg.clone(), actor, norm).unwrap();
+        let bytes = p.to_bytes().unwrap();
+        let q = Policy::from_bytes(&bytes, &d).unwrap();
+        assert_eq!(q.config(), &cfg);
+        assert_eq!(q.obs_norm(), p.obs_norm());
+        assert_eq!(q.log_std(), &[-0.5, -1.0, 0.0, 0.3]);
+        let obs = data(6 * n_obs, 8);
+        let (mut a1, mut a2) = (vec![0.0; 24], vec![0.0; 24]);
+        p.mean_actions(&obs, 6, &mut a1).unwrap();
+        q.mean_actions(&obs, 6, &mut a2).unwrap();
+        assert_eq!(a1, a2);
+        assert!(q.to_bytes().unwrap() == bytes, "re-serialisation is stable");
+    }
+}
+
+#[test]
+fn malformed_bytes_are_errors_not_panics() {
+    let d = dev();
+    let p = Policy::new(&ActorConfig::teacher(34), 1, &d).unwrap();
+    let bytes = p.to_bytes().unwrap();
+    assert!(Policy::from_bytes(&bytes[..bytes.len() / 2], &d).is_err());
+    assert!(Policy::from_bytes(b"not a policy at all", &d).is_err());
+    let mut wrong_magic = bytes.clone();
+    wrong_magic[0] ^= 0xff;
+    assert!(Policy::from_bytes(&wrong_magic, &d).is_err());
+    let mut extra = bytes.clone();
+    extra.push(0);
+    assert!(Policy::from_bytes(&extra, &d).is_err());
+    // A student's weights do not load into a teacher's architecture.
+    let s = Policy::new(&ActorConfig::student_corners(4), 1, &d).unwrap();
+    let sb = s.to_bytes().unwrap();
+    let header_len = 12 + u32::from_le_bytes(bytes[8..12].try_into().unwrap()) as usize;
+    let s_header_len = 12 + u32::from_le_bytes(sb[8..12].try_into().unwrap()) as usize;
+    let mut franken = bytes[..header_len].to_vec();
+    franken.extend_from_slice(&sb[s_header_len..]);
+    assert!(Policy::from_bytes(&franken, &d).is_err());
+}
+
+#[test]
+fn gaussian_log_prob_matches_cpu_and_sampling_matches_std() {
+    let d = dev();
+    let cfg = ActorConfig { init_log_std: -0.7, normalize_obs: false, ..ActorConfig::teacher(6) };
+    let p = Policy::new(&cfg, 4, &d).unwrap();
+    let n = 4000;
+    let obs = vec![0.25f32; n * 6];
+    let mut acts = vec![0.0; n * 4];
+    let mut logp = vec![0.0; n];
+    let mut rng = Rng::new(11);
+    p.act(&obs, n, Some(&mut rng), &mut acts, &mut logp).unwrap();
+    let mut mean = vec![0.0; 4];
+    p.mean_actions(&obs[..6], 1, &mut mean).unwrap();
+    // Empirical std of the exploration noise ≈ exp(-0.7).
+    for a in 0..4 {
+        let var: f64 = (0..n).map(|i| ((acts[i * 4 + a] - mean[a]) as f64).powi(2)).sum::<f64>() / n as f64;
+        assert!((var.sqrt() - (-0.7f64).exp()).abs() < 0.03, "dim {a}: {}", var.sqrt());
+    }
+    // The tensor log-density agrees with what the sampler reported.
+    let t_mean = Tensor::<2>::from_data(TensorData::new(mean.repeat(n), [n, 4]), &d);
+    let t_act = Tensor::<2>::from_data(TensorData::new(acts.clone(), [n, 4]), &d);
+    let lp = to_vec(gaussian::log_prob(t_mean, p.actor().log_std(), t_act));
+    for i in (0..n).step_by(97) {
+        assert!((lp[i] - logp[i]).abs() < 1e-4, "{} vs {}", lp[i], logp[i]);
+        let cpu = gaussian::log_prob_cpu(&acts[i * 4..i * 4 + 4], &mean, p.log_std());
+        assert!((cpu - logp[i]).abs() < 1e-4);
+    }
+    let ent = to_vec(gaussian::entropy(p.actor().log_std()))[0];
+    let want = 4.0 * (0.5 + gaussian::HALF_LN_2PI - 0.7);
+    assert!((ent - want).abs() < 1e-5);
+    // Deterministic mode returns the mean.
+    let mut det = vec![0.0; 4];
+    p.act(&obs[..6], 1, None, &mut det, &mut logp[..1]).unwrap();
+    assert_eq!(det, mean);
+}
+
+/// A 2×64 MLP must fit a smooth 3-D → 2-D function closely within a few hundred Adam steps:
+/// fails if gradients, parameter registration or the optimiser step are not wired.
+#[test]
+fn mlp_overfits_a_small_regression() {
+    let d = dev().autodiff();
+    let net_cfg = NetConfig::Mlp { input_dim: 3, hidden: vec![64, 64], activation: Activation::Tanh };
+    let mut net = policy::Net::new(&net_cfg, 2, 1.0, &mut Rng::new(1), &d).unwrap();
+    let n = 128;
+    let xs = data(n * 3, 2);
+    let ys: Vec<f32> =
+        xs.chunks(3).flat_map(|x| [(x[0] * 2.0).sin() + x[1] * x[2], x[0] - 0.5 * x[2] * x[2]]).collect();
+    let x = Tensor::<2>::from_data(TensorData::new(xs, [n, 3]), &d);
+    let y = Tensor::<2>::from_data(TensorData::new(ys, [n, 2]), &d);
+    let mut opt = AdamConfig::new().init();
+    let mse = |net: &policy::Net| to_vec((net.forward(x.clone()) - y.clone()).square().mean())[0];
+    let first = mse(&net);
+    for _ in 0..400 {
+        let loss = (net.forward(x.clone()) - y.clone()).square().mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = opt.step(3e-3, net, grads);
+    }
+    let last = mse(&net);
+    assert!(first > 0.1, "initial loss {first}");
+    assert!(last < 2e-3, "loss only went {first} → {last}");
+}
