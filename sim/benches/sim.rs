@@ -20,11 +20,16 @@ fn action_table(n: usize) -> Vec<f32> {
 fn vec_env_steps(c: &mut Criterion) {
     let mut group = c.benchmark_group("vec_env");
     group.throughput(Throughput::Elements(ENVS as u64));
-    for (label, student) in [("corners_h32", true), ("state_only", false)] {
+    for (label, student, history_copy) in
+        [("corners", true, false), ("corners_h32_history_copy", true, true), ("state_only", false, false)]
+    {
         for threads in [1usize, 2] {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             let cfg = EnvConfig { student_obs: student, ..EnvConfig::default() };
             let mut venv = VecEnv::new(&cfg, ENVS, 1).unwrap();
+            if !history_copy {
+                venv = venv.frames_only();
+            }
             let actions = action_table(ENVS);
             group.bench_function(format!("step_{label}_e{ENVS}_t{threads}"), |b| {
                 b.iter(|| pool.install(|| venv.step(black_box(&actions))))

@@ -483,6 +483,13 @@ impl Env {
         );
     }
 
+    /// Writes the newest corner frame. No-op unless `student_obs`.
+    pub fn write_corner_frame(&self, out: &mut [f32]) {
+        if let Some(h) = &self.history {
+            out.copy_from_slice(h.latest());
+        }
+    }
+
     /// Writes the student observation (H corner frames, oldest first). No-op unless `student_obs`.
     pub fn write_student_obs(&self, out: &mut [f32]) {
         if let Some(h) = &self.history {

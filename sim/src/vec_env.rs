@@ -22,6 +22,8 @@ pub struct VecEnv {
     teacher_obs: Vec<f32>,
     final_teacher_obs: Vec<f32>,
     student_obs: Vec<f32>,
+    corner_frames: Vec<f32>,
+    history_output: bool,
     rewards: Vec<f32>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
@@ -49,6 +51,8 @@ impl VecEnv {
             teacher_obs: vec![0.0; num_envs * TEACHER_OBS_DIM],
             final_teacher_obs: vec![0.0; num_envs * TEACHER_OBS_DIM],
             student_obs: vec![0.0; num_envs * sd.max(1)],
+            corner_frames: vec![0.0; num_envs * if cfg.student_obs { cfg.corner_dim() } else { 1 }],
+            history_output: true,
             rewards: vec![0.0; num_envs],
             terminated: vec![false; num_envs],
             truncated: vec![false; num_envs],
@@ -63,6 +67,14 @@ impl VecEnv {
     /// are ignored), so `num_envs` trials give `num_envs` episodes.
     pub fn single_episode(mut self) -> Self {
         self.auto_reset = false;
+        self
+    }
+
+    /// Only the newest corner frame per environment is written ([`VecEnv::corner_frames`]); the
+    /// H-frame history copy ([`VecEnv::student_obs`]) is skipped. For consumers that store frames and
+    /// build windows themselves (an H-frame copy per step is H times the memory traffic).
+    pub fn frames_only(mut self) -> Self {
+        self.history_output = false;
         self
     }
 
@@ -100,12 +112,15 @@ impl VecEnv {
         let shared = &self.shared;
         let auto_reset = self.auto_reset;
         let student_chunk = self.student_chunk();
+        let frame_chunk = self.frame_chunk();
+        let history_output = self.history_output;
         (
             self.envs.par_iter_mut(),
             actions.par_chunks(4),
             self.teacher_obs.par_chunks_mut(TEACHER_OBS_DIM),
             self.final_teacher_obs.par_chunks_mut(TEACHER_OBS_DIM),
             self.student_obs.par_chunks_mut(student_chunk),
+            self.corner_frames.par_chunks_mut(frame_chunk),
             self.rewards.par_iter_mut(),
             self.terminated.par_iter_mut(),
             self.truncated.par_iter_mut(),
@@ -114,32 +129,37 @@ impl VecEnv {
         )
             .into_par_iter()
             .with_min_len(MIN_ENVS_PER_TASK)
-            .for_each(|(env, a, obs, final_obs, student, reward, term, trunc, finished, done)| {
-                if *done {
-                    *reward = 0.0;
-                    *term = false;
-                    *trunc = false;
-                    return;
-                }
-                let action = [a[0], a[1], a[2], a[3]];
-                let r = env.step(shared, &action);
-                *reward = r.reward as f32;
-                *term = r.terminated;
-                *trunc = r.truncated;
-                if r.terminated || r.truncated {
-                    env.write_teacher_obs(final_obs);
-                    *finished = Some(*env.stats());
-                    if auto_reset {
-                        env.reset(shared);
-                    } else {
-                        *done = true;
+            .for_each(
+                |(env, a, obs, final_obs, student, frame, reward, term, trunc, finished, done)| {
+                    if *done {
+                        *reward = 0.0;
+                        *term = false;
+                        *trunc = false;
+                        return;
                     }
-                }
-                env.write_teacher_obs(obs);
-                if shared.cfg.student_obs {
-                    env.write_student_obs(student);
-                }
-            });
+                    let action = [a[0], a[1], a[2], a[3]];
+                    let r = env.step(shared, &action);
+                    *reward = r.reward as f32;
+                    *term = r.terminated;
+                    *trunc = r.truncated;
+                    if r.terminated || r.truncated {
+                        env.write_teacher_obs(final_obs);
+                        *finished = Some(*env.stats());
+                        if auto_reset {
+                            env.reset(shared);
+                        } else {
+                            *done = true;
+                        }
+                    }
+                    env.write_teacher_obs(obs);
+                    if shared.cfg.student_obs {
+                        env.write_corner_frame(frame);
+                        if history_output {
+                            env.write_student_obs(student);
+                        }
+                    }
+                },
+            );
     }
 
     /// Privileged observations after the last step (E × [`TEACHER_OBS_DIM`]).
@@ -157,6 +177,13 @@ impl VecEnv {
     /// unless `student_obs` is enabled.
     pub fn student_obs(&self) -> &[f32] {
         if self.shared.cfg.student_obs { &self.student_obs } else { &[] }
+    }
+
+    /// The newest corner frame of every environment (E × corner_dim) after the last step; empty
+    /// unless `student_obs` is enabled. Rows of environments that were just reset hold the new
+    /// episode's first frame.
+    pub fn corner_frames(&self) -> &[f32] {
+        if self.shared.cfg.student_obs { &self.corner_frames } else { &[] }
     }
 
     pub fn rewards(&self) -> &[f32] {
@@ -185,16 +212,64 @@ impl VecEnv {
         if self.shared.cfg.student_obs { self.shared.cfg.student_obs_dim() } else { 1 }
     }
 
+    fn frame_chunk(&self) -> usize {
+        if self.shared.cfg.student_obs { self.shared.cfg.corner_dim() } else { 1 }
+    }
+
     fn write_all_obs(&mut self) {
         let student_chunk = self.student_chunk();
-        for ((env, obs), student) in self
+        let frame_chunk = self.frame_chunk();
+        for (((env, obs), student), frame) in self
             .envs
             .iter()
             .zip(self.teacher_obs.chunks_mut(TEACHER_OBS_DIM))
             .zip(self.student_obs.chunks_mut(student_chunk))
+            .zip(self.corner_frames.chunks_mut(frame_chunk))
         {
             env.write_teacher_obs(obs);
             env.write_student_obs(student);
+            env.write_corner_frame(frame);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_are_the_newest_history_entry_and_resets_are_reported() {
+        let cfg = EnvConfig { student_obs: true, history: 4, max_steps: 5, ..EnvConfig::default() };
+        let mut v = VecEnv::new(&cfg, 3, 7).unwrap();
+        let d = cfg.corner_dim();
+        let hover = [-0.26f32, 0.0, 0.0, 0.0].repeat(3);
+        for step in 1..=5 {
+            v.step(&hover);
+            for e in 0..3 {
+                let hist = &v.student_obs()[e * 4 * d..(e + 1) * 4 * d];
+                assert_eq!(&hist[3 * d..], &v.corner_frames()[e * d..(e + 1) * d]);
+            }
+            assert_eq!(v.truncated().iter().all(|t| *t), step == 5);
+        }
+        let eps = v.drain_episodes();
+        assert_eq!(eps.len(), 3);
+        assert!(v.drain_episodes().is_empty());
+        // after the auto-reset the history is padding except the newest frame
+        assert!(v.student_obs()[..3 * d].iter().all(|x| *x == -1.0));
+    }
+
+    #[test]
+    fn single_episode_mode_freezes_finished_envs() {
+        let cfg = EnvConfig { max_steps: 3, ..EnvConfig::default() };
+        let mut v = VecEnv::new(&cfg, 2, 1).unwrap().single_episode();
+        let hover = [-0.26f32, 0.0, 0.0, 0.0].repeat(2);
+        for _ in 0..3 {
+            v.step(&hover);
+        }
+        assert!(v.all_done());
+        assert_eq!(v.drain_episodes().len(), 2);
+        v.step(&hover);
+        assert!(v.drain_episodes().is_empty());
+        assert!(v.rewards().iter().all(|r| *r == 0.0));
     }
 }
