@@ -5,7 +5,11 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 #[derive(Parser, Debug)]
-#[command(name = "bootfly", version, about = "Teach drones to race from vision: RL bootstrapped with imitation")]
+#[command(
+    name = "bootfly",
+    version,
+    about = "Teach drones to race from vision: RL bootstrapped with imitation"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,

@@ -14,10 +14,7 @@ fn read(path: &Path, key: &str) -> Result<String, ConfigError> {
 
 /// Parses a TOML document into `T`, naming the offending key on error.
 pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, prefix: &str) -> Result<T, ConfigError> {
-    toml::from_str(text).map_err(|e| {
-        let key = sim::toml_error_key(text, &e).map(|k| if prefix.is_empty() { k } else { format!("{prefix}.{k}") });
-        ConfigError { key, message: e.message().to_string() }
-    })
+    toml::from_str(text).map_err(|e| ConfigError::from(sim::toml_parse_error(text, e, prefix)))
 }
 
 /// A builtin track name, or a path to a track TOML file.

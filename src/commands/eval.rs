@@ -14,7 +14,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         max_laps: a.max_laps,
         max_steps: a.max_steps,
         seed: a.seed,
-        disturbances: Disturbances { blackout_prob: a.blackout, jump_prob: a.jump_prob, jump_size: a.jump_size },
+        disturbances: Disturbances {
+            blackout_prob: a.blackout,
+            jump_prob: a.jump_prob,
+            jump_size: a.jump_size,
+        },
     };
     sim::eval_env_config(&env_cfg, &eval).validate().map_err(ConfigError::from)?;
     let start = std::time::Instant::now();

@@ -1,0 +1,50 @@
+//! The `bootfly eval` entry point, run as a real process: it prints the metrics table, and a bad
+//! config exits with code 64 naming the offending key.
+
+use std::process::Command;
+
+fn bootfly(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_bootfly")).args(args).output().expect("run bootfly")
+}
+
+#[test]
+fn eval_prints_the_metrics_table() {
+    let out =
+        bootfly(&["eval", "--pilot", "scripted", "--track", "kidney", "--trials", "8", "--max-laps", "1"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let sr_line = stdout.lines().find(|l| l.starts_with("SR")).expect("an SR line");
+    assert!(sr_line.contains("100.0%"), "{stdout}");
+    assert!(stdout.lines().any(|l| l.starts_with("MGE [m]")), "{stdout}");
+}
+
+#[test]
+fn malformed_track_file_exits_64_naming_the_key() {
+    let dir = std::env::temp_dir().join(format!("bootfly-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/tracks/kidney.toml"))
+        .unwrap()
+        .replacen("yaw_deg = 170.4", "yaw_deg = \"north\"", 1);
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, text).unwrap();
+    let out = bootfly(&["eval", "--track", path.to_str().unwrap(), "--trials", "2"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("gates[1].yaw_deg"), "{stderr}");
+}
+
+#[test]
+fn unknown_builtin_track_exits_64() {
+    let out = bootfly(&["eval", "--track", "monaco", "--trials", "2"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("track") && stderr.contains("splits"), "{stderr}");
+}
+
+#[test]
+fn invalid_eval_option_exits_64() {
+    let out = bootfly(&["eval", "--trials", "2", "--blackout", "1.5"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("blackout_prob"), "{stderr}");
+}
