@@ -231,6 +231,13 @@ impl Camera {
         // body → camera applied once to the world → body rotation
         let r_wc = r_wb * self.r_bc;
         for gate in gates {
+            // Every inner corner lies within inner/√2 of the centre: a gate whose centre is farther
+            // than that behind the image plane cannot contribute. Skipping it draws no random
+            // numbers, so the stream is unchanged.
+            let half_diag = gate.geometry.inner * std::f64::consts::FRAC_1_SQRT_2;
+            if r_wc.tr_mul(&(gate.center - p_wb)).z < MIN_DEPTH - half_diag {
+                continue;
+            }
             for corner in gate.corners() {
                 let pc = r_wc.tr_mul(&(corner - p_wb));
                 let Some((mut u, mut v)) = self.project_camera(&pc) else {
