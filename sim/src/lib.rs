@@ -2,7 +2,7 @@
 //!
 //! Dynamics (17-state rigid body, RK4), the body-rate low-level controller, race tracks and gates,
 //! the paper's reward, observations (privileged state, gate corners, history), a rayon vectorised
-//! environment, the evaluation protocol and a scripted reference pilot.
+//! environment, the evaluation protocol, a scripted reference pilot and a CPU renderer of the camera view.
 //!
 //! Invariant: this crate does no I/O beyond parsing strings it is handed, and stepping never fails —
 //! a crash or leaving the arena is an episode event, not an `Err`.
@@ -16,6 +16,7 @@ pub mod eval;
 pub mod observation;
 pub mod pilot;
 pub mod randomization;
+pub mod render;
 pub mod reward;
 pub mod rng;
 mod toml_key;
@@ -32,6 +33,7 @@ pub use eval::{BatchPolicy, EvalConfig, EvalReport, crash_cause_columns, eval_en
 pub use observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
 pub use pilot::ScriptedPilot;
 pub use randomization::RandomizationConfig;
+pub use render::{BatchScratch, RenderConfig, RenderScratch, Renderer, render_batch};
 pub use reward::{RewardConfig, RewardInputs, RewardTerms};
 pub use rng::Rng;
 pub use toml_key::parse_error as toml_parse_error;

@@ -1,0 +1,71 @@
+//! Rendering allocates nothing per frame once its scratch has been used at the resolution.
+//!
+//! A counting global allocator is installed for this test binary only; it counts the allocations made
+//! while `COUNTING` is set (the one test of this binary runs alone, so nothing else allocates then).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use sim::{
+    BatchScratch, EnvConfig, RenderConfig, RenderScratch, Renderer, ScriptedPilot, VecEnv, render_batch,
+};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: forwarded unchanged to the system allocator
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System.alloc` with this layout
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn counted(f: impl FnOnce()) -> usize {
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    COUNTING.store(true, Ordering::SeqCst);
+    f();
+    COUNTING.store(false, Ordering::SeqCst);
+    ALLOCATIONS.load(Ordering::SeqCst)
+}
+
+#[test]
+fn rendering_does_not_allocate_per_frame() {
+    let cfg = EnvConfig::default();
+    let mut venv = VecEnv::new(&cfg, 32, 1).unwrap();
+    let pilot = ScriptedPilot::default();
+    let mut actions = vec![0.0; 32 * 4];
+    let renderer = Renderer::new(&RenderConfig::default(), &venv.shared().camera).unwrap();
+    let frame = renderer.frame_len();
+    let mut out = vec![0u8; 32 * frame];
+    let mut scratch = RenderScratch::new();
+    let mut batch = BatchScratch::new();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    // warm up: size the scratches, start the pool's threads
+    renderer.render_env(&mut scratch, &venv.envs()[0], &mut out[..frame]);
+    pool.install(|| render_batch(&renderer, venv.envs(), &mut batch, &mut out));
+    for _ in 0..30 {
+        pilot.act_batch(&venv, &mut actions);
+        venv.step(&actions);
+        let single = counted(|| {
+            for (env, f) in venv.envs().iter().zip(out.chunks_mut(frame)) {
+                renderer.render_env(&mut scratch, env, f);
+            }
+        });
+        assert_eq!(single, 0, "Renderer::render_env allocated");
+        let batched = counted(|| pool.install(|| render_batch(&renderer, venv.envs(), &mut batch, &mut out)));
+        assert_eq!(batched, 0, "render_batch allocated");
+    }
+}
