@@ -45,24 +45,28 @@ fn write(dst: &mut [u8], c: &Rgb) {
 /// Sky and ground colours and the ground texture.
 #[derive(Clone, Debug, PartialEq)]
 pub(crate) struct Background {
-    pub zenith: Rgb,
-    pub horizon: Rgb,
-    pub ground: [Rgb; 2],
+    horizon: Rgb,
+    ground: [Rgb; 2],
     /// 1 / checker cell size, 1/m
-    pub inv_cell: f64,
+    inv_cell: f64,
     /// distance at which the ground is half faded into the horizon colour, m
-    pub fog_distance: f64,
+    fog_distance: f64,
+    /// the sky colour at elevation sine e is `sky[round(e · (SKY_STEPS − 1))]`
+    sky: [[u8; 3]; SKY_STEPS],
 }
+
+/// Entries of the sky gradient table (steps far below one colour level).
+const SKY_STEPS: usize = 1024;
 
 impl Background {
     pub fn new(zenith: [u8; 3], horizon: [u8; 3], ground: [[u8; 3]; 2], cell: f64, fog: f64) -> Self {
-        Background {
-            zenith: rgb(zenith),
-            horizon: rgb(horizon),
-            ground: ground.map(rgb),
-            inv_cell: 1.0 / cell,
-            fog_distance: fog,
-        }
+        let (zenith, horizon) = (rgb(zenith), rgb(horizon));
+        let sky = std::array::from_fn(|i| {
+            let mut c = [0; 3];
+            write(&mut c, &lerp(&horizon, &zenith, i as f64 / (SKY_STEPS - 1) as f64));
+            c
+        });
+        Background { horizon, ground: ground.map(rgb), inv_cell: 1.0 / cell, fog_distance: fog, sky }
     }
 
     /// Fills every pixel. A pixel's ray `p + t·d` (d with unit depth along the optical axis, so t is
@@ -107,7 +111,9 @@ impl Background {
                     *dz = inv_t as f32;
                 } else {
                     let elevation = (d.z / d.norm()).clamp(0.0, 1.0);
-                    write(px, &lerp(&self.horizon, &self.zenith, elevation));
+                    // the float → int cast saturates (NaN → 0), so the index is always in range
+                    let idx = ((elevation * (SKY_STEPS - 1) as f64 + 0.5) as usize).min(SKY_STEPS - 1);
+                    px.copy_from_slice(&self.sky[idx]);
                     *dz = 0.0;
                 }
             }
