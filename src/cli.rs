@@ -19,6 +19,8 @@ pub struct Cli {
 pub enum Command {
     /// Evaluate a pilot with the paper's protocol and print SR / MGE / LT.
     Eval(EvalArgs),
+    /// Fly the scripted pilot and write the camera's rendered frames as PNG files.
+    Render(RenderArgs),
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -78,4 +80,24 @@ pub struct EvalArgs {
     /// also write the report as JSON here
     #[arg(long)]
     pub json: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    pub env: EnvArgs,
+    /// render config TOML (sim::RenderConfig: resolution, colours)
+    #[arg(long)]
+    pub render_config: Option<PathBuf>,
+    /// directory for the PNG frames (created)
+    #[arg(long)]
+    pub out: PathBuf,
+    /// control steps to fly with the scripted pilot
+    #[arg(long, default_value_t = 600)]
+    pub steps: u32,
+    /// write every n-th step
+    #[arg(long, default_value_t = 10)]
+    pub every: u32,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }

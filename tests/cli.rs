@@ -1,5 +1,5 @@
-//! The `bootfly eval` entry point, run as a real process: it prints the metrics table, and a bad
-//! config exits with code 64 naming the offending key.
+//! The `bootfly` entry points run as real processes: `eval` prints the metrics table, `render` writes
+//! PNG frames, and a bad config exits with code 64 naming the offending key.
 
 use std::process::Command;
 
@@ -47,4 +47,28 @@ fn invalid_eval_option_exits_64() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(64), "{stderr}");
     assert!(stderr.contains("blackout_prob"), "{stderr}");
+}
+
+#[test]
+fn render_writes_png_frames() {
+    let dir = std::env::temp_dir().join(format!("bootfly-render-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = bootfly(&[
+        "render",
+        "--track",
+        "figure8",
+        "--out",
+        dir.to_str().unwrap(),
+        "--steps",
+        "20",
+        "--every",
+        "10",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut names: Vec<String> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    names.sort();
+    assert_eq!(names, ["frame_00000.png", "frame_00010.png", "frame_00020.png"]);
+    let bytes = std::fs::read(dir.join("frame_00010.png")).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
 }
