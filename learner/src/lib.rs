@@ -11,13 +11,23 @@
 //!   asymmetric critic (the critic's input is the batch's privileged `critic_obs`).
 //! - [`teacher`]: Phase I — `teacher::train` runs PPO on a track with checkpoints and metrics.
 //! - [`checkpoint`]: save/restore a learner (weights, normalisers, Adam state, RNG, counters).
+//! - [`imitation`]: Phase II — BC and DAgger on a frame dataset with H-frame windows built on
+//!   demand.
+//! - [`finetune`]: Phase III — Algorithm 1 (adaptive fine-tuning), PIRLNav, vanilla fine-tuning
+//!   and RL from scratch, with an asymmetric critic.
+//! - [`pipeline`]: teacher → imitation → RL for one track and method, writing a run directory.
+//! - [`metrics`]: CleanRL-named JSON-lines metrics shared by the phases.
 //!
 //! Invariant: nothing here names a burn backend; callers hand in a `Device`.
 
 pub mod checkpoint;
 pub mod error;
 pub mod eval;
+pub mod finetune;
 pub mod gae;
+pub mod imitation;
+pub mod metrics;
+pub mod pipeline;
 pub mod ppo;
 pub mod reward_norm;
 pub mod rollout;

@@ -1,0 +1,114 @@
+//! Phase III settings: which method, its budget and schedules.
+
+use serde::{Deserialize, Serialize};
+use sim::EvalConfig;
+
+use crate::error::LearnerError;
+use crate::finetune::adaptive::AdaptiveConfig;
+use crate::finetune::pirlnav::PirlnavConfig;
+use crate::ppo::PpoConfig;
+
+/// How the student is trained with RL.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RlMethod {
+    /// Algorithm 1: DAgger init, critic warm-up, α-adaptive LR_π / LR_V / ε.
+    #[default]
+    Ours,
+    /// BC init, critic warm-up with a frozen actor, then a linear actor-lr ramp (no α).
+    Pirlnav,
+    /// DAgger init, plain PPO with the phase-I hyper-parameters.
+    Vanilla,
+    /// A fresh student and PPO for the whole budget.
+    Scratch,
+}
+
+impl RlMethod {
+    /// Starts from an imitation-trained student.
+    pub fn needs_init(self) -> bool {
+        !matches!(self, RlMethod::Scratch)
+    }
+}
+
+/// Phase III (and the RL-from-scratch baseline).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FinetuneConfig {
+    /// Env steps of training rollouts (evaluations are not counted).
+    pub total_steps: u64,
+    pub num_envs: usize,
+    pub rollout_steps: usize,
+    /// The phase-I PPO settings: used as they are by `vanilla` and `scratch`; `ours` and
+    /// `pirlnav` take epochs, minibatches, γ, λ, … from here and set rates and ε themselves.
+    pub ppo: PpoConfig,
+    /// Linear decay of the learning rates to 0 over the budget (`vanilla`, `scratch`; as phase I).
+    pub anneal_lr: bool,
+    /// Log-std the pretrained actor starts fine-tuning with (small, so exploration does not wreck
+    /// it; the IL regression never trains the log-std). `scratch` keeps its config's init.
+    pub init_log_std: f32,
+    pub adaptive: AdaptiveConfig,
+    pub pirlnav: PirlnavConfig,
+    /// Evaluation protocol for r_init / r_rollout and for curves.
+    pub eval: EvalConfig,
+    /// Iterations between curve evaluations of the non-adaptive methods (0: none).
+    pub eval_every: usize,
+    /// Iterations per checkpoint. The environments restart at every checkpoint (fresh episodes
+    /// from a seed derived from the segment), which is what makes a resumed run identical to an
+    /// uninterrupted one.
+    pub checkpoint_every: usize,
+}
+
+impl Default for FinetuneConfig {
+    fn default() -> Self {
+        Self {
+            total_steps: 5_000_000,
+            num_envs: 64,
+            rollout_steps: 128,
+            ppo: PpoConfig { epochs: 5, minibatches: 4, ..PpoConfig::default() },
+            anneal_lr: true,
+            init_log_std: -2.3,
+            adaptive: AdaptiveConfig::default(),
+            pirlnav: PirlnavConfig::default(),
+            eval: EvalConfig { trials: 16, max_steps: 1500, ..EvalConfig::default() },
+            eval_every: 10,
+            checkpoint_every: 25,
+        }
+    }
+}
+
+impl FinetuneConfig {
+    pub fn validate(&self) -> Result<(), LearnerError> {
+        let bad = |key, reason: &str| Err(LearnerError::Config { key, reason: reason.to_string() });
+        if self.num_envs == 0 || self.rollout_steps == 0 {
+            return bad("rl.num_envs", "num_envs and rollout_steps must be ≥ 1");
+        }
+        if self.checkpoint_every == 0 {
+            return bad("rl.checkpoint_every", "must be ≥ 1");
+        }
+        if !self.init_log_std.is_finite() {
+            return bad("rl.init_log_std", "must be finite");
+        }
+        self.ppo.validate()?;
+        self.adaptive.validate()?;
+        self.pirlnav.validate()
+    }
+
+    pub fn batch_size(&self) -> u64 {
+        (self.num_envs * self.rollout_steps) as u64
+    }
+
+    /// PPO updates of a run (the first rollout warms up the normalisers and is not an update).
+    pub fn planned_updates(&self) -> u64 {
+        self.total_steps.saturating_sub(self.batch_size()).div_ceil(self.batch_size()).max(1)
+    }
+
+    /// The PPO config a method trains with.
+    pub fn ppo_for(&self, method: RlMethod) -> PpoConfig {
+        match method {
+            RlMethod::Vanilla | RlMethod::Scratch => self.ppo.clone(),
+            // The critic is new and ε starts small under Algorithm 1: CleanRL's value clipping
+            // with the same ε would throttle exactly the critic warm-up both methods rely on.
+            RlMethod::Ours | RlMethod::Pirlnav => PpoConfig { clip_value_loss: false, ..self.ppo.clone() },
+        }
+    }
+}

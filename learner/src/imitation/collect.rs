@@ -1,0 +1,196 @@
+//! Collecting imitation data: per env and per step the teacher acts with probability β and the
+//! student otherwise; the stored label is *always* the teacher's action at the visited state.
+//!
+//! β = 1 is behaviour cloning (teacher rollouts); DAgger rounds lower it. Both policies act with
+//! their mean (deterministic) action. The student's input window is rebuilt from the dataset
+//! itself (the vec-env only emits its newest corner frame), which is the same code path that
+//! builds training minibatches.
+
+use policy::Policy;
+use sim::{EnvConfig, EpisodeStats, Rng, Track, VecEnv};
+
+use crate::error::LearnerError;
+use crate::imitation::dataset::{EpisodeRecorder, FrameDataset};
+
+/// What one collection pass did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CollectOutput {
+    pub data: FrameDataset,
+    /// Per stored sample: whether the teacher's action was executed.
+    pub teacher_acted: Vec<bool>,
+    /// Per stored sample, the executed action (only when asked for; tests replay with it).
+    pub executed: Vec<f32>,
+    /// Episodes that finished during the pass (behaviour = the β-mixture).
+    pub episodes: Vec<EpisodeStats>,
+}
+
+impl CollectOutput {
+    pub fn teacher_fraction(&self) -> f64 {
+        let n = self.teacher_acted.len().max(1) as f64;
+        self.teacher_acted.iter().filter(|t| **t).count() as f64 / n
+    }
+}
+
+/// One pass of `steps_per_env` steps on `num_envs` fresh environments seeded with `env_seed`.
+pub struct CollectSpec<'a> {
+    /// Must have `student_obs = true`; `history` is the student's H.
+    pub env: &'a EnvConfig,
+    pub track: &'a Track,
+    pub num_envs: usize,
+    pub steps_per_env: usize,
+    pub env_seed: u64,
+    pub beta: f64,
+    pub record_executed: bool,
+}
+
+/// Rolls out the β-mixture of `teacher` (on the privileged state) and `student` (on the corner
+/// history; may be `None` only when `beta == 1`). `rng` decides who acts, one draw per env per step.
+pub fn collect(
+    spec: &CollectSpec<'_>,
+    teacher: &Policy,
+    student: Option<&Policy>,
+    rng: &mut Rng,
+) -> Result<CollectOutput, LearnerError> {
+    let env = spec.env;
+    if !env.student_obs {
+        return Err(LearnerError::Config {
+            key: "env.student_obs",
+            reason: "imitation needs corner frames".into(),
+        });
+    }
+    if student.is_none() && spec.beta < 1.0 {
+        return Err(LearnerError::Config { key: "il.beta", reason: "β < 1 needs a student to act".into() });
+    }
+    if let Some(s) = student
+        && s.obs_dim() != env.student_obs_dim()
+    {
+        return Err(LearnerError::Config {
+            key: "il.history",
+            reason: format!(
+                "student takes {} inputs, env history gives {}",
+                s.obs_dim(),
+                env.student_obs_dim()
+            ),
+        });
+    }
+    let n = spec.num_envs;
+    let mut venv = VecEnv::with_track(env, spec.track.clone(), n, spec.env_seed)
+        .map_err(|e| LearnerError::Sim(e.to_string()))?
+        .frames_only();
+    let total = n * spec.steps_per_env;
+    let mut data = FrameDataset::new(env.corner_dim(), 4, -1.0);
+    data.reserve(total);
+    let mut out = CollectOutput {
+        teacher_acted: Vec::with_capacity(total),
+        executed: Vec::with_capacity(if spec.record_executed { total * 4 } else { 0 }),
+        ..CollectOutput::default()
+    };
+    let mut rec = EpisodeRecorder::new(n);
+    let (mut labels, mut student_act, mut actions) =
+        (vec![0.0f32; n * 4], vec![0.0f32; n * 4], vec![0.0f32; n * 4]);
+    let mut windows = Vec::with_capacity(n * env.student_obs_dim());
+    let mut acted = vec![false; n];
+    for _ in 0..spec.steps_per_env {
+        teacher.mean_actions(venv.teacher_obs(), n, &mut labels)?;
+        let idx = rec.record(&mut data, venv.corner_frames(), &labels);
+        for a in acted.iter_mut() {
+            *a = rng.bernoulli(spec.beta);
+        }
+        if let Some(s) = student
+            && acted.iter().any(|t| !t)
+        {
+            data.gather_windows(idx, env.history, &mut windows);
+            s.mean_actions(&windows, n, &mut student_act)?;
+        }
+        for (e, &t) in acted.iter().enumerate() {
+            let src = if t { &labels } else { &student_act };
+            actions[e * 4..(e + 1) * 4].copy_from_slice(&src[e * 4..(e + 1) * 4]);
+        }
+        out.teacher_acted.extend_from_slice(&acted);
+        if spec.record_executed {
+            out.executed.extend_from_slice(&actions);
+        }
+        venv.step(&actions);
+        rec.end_step(venv.terminated(), venv.truncated());
+        venv.drain_episodes_into(&mut out.episodes);
+    }
+    out.data = data;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use policy::burn::tensor::Device;
+    use policy::{ActorConfig, NetConfig};
+    use sim::TEACHER_OBS_DIM;
+
+    fn policies(h: usize) -> (Policy, Policy) {
+        let d = Device::flex();
+        let mut t_cfg = ActorConfig::teacher(TEACHER_OBS_DIM);
+        t_cfg.normalize_obs = false;
+        let mut s_cfg = ActorConfig::student_corners(h);
+        if let NetConfig::Tcn { tcn, hidden, .. } = &mut s_cfg.net {
+            tcn.channels = 8;
+            tcn.embed = 16;
+            *hidden = vec![32];
+        }
+        (Policy::new(&t_cfg, 1, &d).unwrap(), Policy::new(&s_cfg, 2, &d).unwrap())
+    }
+
+    /// β-mixing is a per-env-per-step coin with the right bias, and every label is the teacher's
+    /// action at the state actually visited — checked by replaying the executed actions.
+    #[test]
+    fn beta_mixing_statistics_and_teacher_labels() {
+        let h = 4;
+        let env = EnvConfig { student_obs: true, history: h, max_steps: 50, ..EnvConfig::default() };
+        let track = Track::builtin("splits").unwrap();
+        let (teacher, student) = policies(h);
+        let (n, steps, beta) = (16, 100, 0.3);
+        let spec = CollectSpec {
+            env: &env,
+            track: &track,
+            num_envs: n,
+            steps_per_env: steps,
+            env_seed: 9,
+            beta,
+            record_executed: true,
+        };
+        let out = collect(&spec, &teacher, Some(&student), &mut Rng::new(4)).unwrap();
+        assert_eq!(out.data.len(), n * steps);
+        // Binomial(1600, 0.3): σ ≈ 0.0115; 4σ bounds.
+        let frac = out.teacher_fraction();
+        assert!((frac - beta).abs() < 0.046, "teacher fraction {frac}");
+        // Per env the fraction is also near β (the coin is not per step for all envs at once).
+        let per_env: Vec<f64> = (0..n)
+            .map(|e| (0..steps).filter(|t| out.teacher_acted[t * n + e]).count() as f64 / steps as f64)
+            .collect();
+        assert!(per_env.iter().any(|f| (f - per_env[0]).abs() > 1e-9), "envs share one coin: {per_env:?}");
+
+        let mut replay = VecEnv::with_track(&env, track.clone(), n, 9).unwrap();
+        let mut want = vec![0.0f32; n * 4];
+        let (mut student_differs, mut teacher_same) = (0, 0);
+        for t in 0..steps {
+            teacher.mean_actions(replay.teacher_obs(), n, &mut want).unwrap();
+            for e in 0..n {
+                let i = t * n + e;
+                assert_eq!(out.data.label(i), &want[e * 4..(e + 1) * 4], "label of sample {i}");
+                let exec = &out.executed[i * 4..(i + 1) * 4];
+                if out.teacher_acted[i] {
+                    teacher_same += (exec == out.data.label(i)) as usize;
+                } else {
+                    student_differs += (exec != out.data.label(i)) as usize;
+                }
+            }
+            replay.step(&out.executed[t * n * 4..(t + 1) * n * 4]);
+        }
+        let n_teacher = out.teacher_acted.iter().filter(|x| **x).count();
+        assert_eq!(teacher_same, n_teacher, "the teacher's action is executed when it acts");
+        assert_eq!(student_differs, n * steps - n_teacher, "the student's own action otherwise");
+
+        // β = 1 needs no student and never lets it act.
+        let bc = collect(&CollectSpec { beta: 1.0, ..spec }, &teacher, None, &mut Rng::new(4)).unwrap();
+        assert_eq!(bc.teacher_fraction(), 1.0);
+        assert!(collect(&CollectSpec { beta: 0.5, ..spec }, &teacher, None, &mut Rng::new(4)).is_err());
+    }
+}

@@ -1,0 +1,201 @@
+//! Phase II settings and the quantities derived from them (round sizes, gradient steps).
+
+use serde::{Deserialize, Serialize};
+use sim::EvalConfig;
+
+use crate::error::LearnerError;
+use crate::imitation::schedule::{BetaSchedule, LinearThenConstant};
+
+/// Which imitation algorithm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum IlMethod {
+    /// Teacher rollouts only (β ≡ 1).
+    Bc,
+    /// β-mixed rollouts over rounds, aggregated (Ross et al. 2011).
+    #[default]
+    Dagger,
+}
+
+/// Phase II. The budget is in env steps; the paper's "5M samples, batch 512, ~100 epochs, lr
+/// 1e-3 → 1e-5 over the first 50 epochs" maps to `total_steps = 5e6`, `batch_size = 512`,
+/// `epochs = 100`, `lr_decay_fraction = 0.5`.
+///
+/// **Epochs.** One epoch is `total_steps` training samples (a pass over the final dataset's
+/// size). With DAgger the dataset grows, so the `epochs × total_steps / batch_size` gradient
+/// steps are spread over the rounds in proportion to the aggregate's size after each round
+/// (every round trains the same number of passes over what it has). The learning rate decays
+/// over the first `lr_decay_fraction` of those steps, then stays at `lr_end`. The paper's 100
+/// epochs of a 5M dataset are ~10⁶ steps, far beyond 2 CPU cores, so presets use fewer epochs;
+/// the schedule's shape is kept.
+///
+/// BC collects its data in `rounds` chunks too (all β = 1) so the two share checkpoints and
+/// curves; with β ≡ 1 that is the same data distribution as one big collection.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ImitationConfig {
+    pub method: IlMethod,
+    /// Env steps collected in total.
+    pub total_steps: u64,
+    pub num_envs: usize,
+    pub rounds: usize,
+    /// β_i of DAgger (ignored by BC).
+    pub beta: BetaSchedule,
+    /// Training passes, in units of `total_steps` samples (see above).
+    pub epochs: f64,
+    pub batch_size: usize,
+    pub lr_start: f64,
+    pub lr_end: f64,
+    pub lr_decay_fraction: f64,
+    /// Global gradient-norm clip (≤ 0: off).
+    pub max_grad_norm: f32,
+    /// Row shards per minibatch gradient (threads).
+    pub threads: usize,
+    /// Samples of the first round the input statistics are fitted on (then frozen).
+    pub norm_samples: usize,
+    /// Gradient steps per `losses/bc_loss` line.
+    pub log_every: usize,
+    /// Evaluation after every round (`trials = 0`: none).
+    pub eval: EvalConfig,
+    /// Keep the per-round data files after the phase finished (they are needed only to resume).
+    pub keep_data: bool,
+}
+
+impl Default for ImitationConfig {
+    fn default() -> Self {
+        Self {
+            method: IlMethod::Dagger,
+            total_steps: 5_000_000,
+            num_envs: 64,
+            rounds: 10,
+            beta: BetaSchedule::default(),
+            epochs: 4.0,
+            batch_size: 512,
+            lr_start: 1e-3,
+            lr_end: 1e-5,
+            lr_decay_fraction: 0.5,
+            max_grad_norm: 10.0,
+            threads: 2,
+            norm_samples: 50_000,
+            log_every: 50,
+            eval: EvalConfig { trials: 16, max_steps: 1500, ..EvalConfig::default() },
+            keep_data: false,
+        }
+    }
+}
+
+impl ImitationConfig {
+    pub fn validate(&self) -> Result<(), LearnerError> {
+        let bad = |key, reason: &str| Err(LearnerError::Config { key, reason: reason.to_string() });
+        if self.total_steps == 0 {
+            return bad("il.total_steps", "must be ≥ 1");
+        }
+        if self.num_envs == 0 {
+            return bad("il.num_envs", "must be ≥ 1");
+        }
+        if self.rounds == 0 || self.rounds as u64 > self.steps_per_env_total() {
+            return bad("il.rounds", "must be ≥ 1 and at most the steps per env");
+        }
+        if !self.beta.is_valid() {
+            return bad("il.beta", "initial, decay and min must be in [0, 1]");
+        }
+        if !(self.epochs.is_finite() && self.epochs >= 0.0) {
+            return bad("il.epochs", "must be ≥ 0");
+        }
+        if self.batch_size == 0 {
+            return bad("il.batch_size", "must be ≥ 1");
+        }
+        if !(self.lr_start.is_finite()
+            && self.lr_end.is_finite()
+            && self.lr_start >= 0.0
+            && self.lr_end >= 0.0)
+        {
+            return bad("il.lr_start", "learning rates must be finite and ≥ 0");
+        }
+        if !(0.0..=1.0).contains(&self.lr_decay_fraction) {
+            return bad("il.lr_decay_fraction", "must be in [0, 1]");
+        }
+        if self.threads == 0 {
+            return bad("il.threads", "must be ≥ 1");
+        }
+        if self.log_every == 0 {
+            return bad("il.log_every", "must be ≥ 1");
+        }
+        Ok(())
+    }
+
+    pub fn steps_per_env_total(&self) -> u64 {
+        self.total_steps.div_ceil(self.num_envs.max(1) as u64)
+    }
+
+    /// β of round `r` for this method.
+    pub fn beta_at(&self, round: usize) -> f64 {
+        match self.method {
+            IlMethod::Bc => 1.0,
+            IlMethod::Dagger => self.beta.beta(round),
+        }
+    }
+
+    /// The round plan: steps per env of every round (the remainder goes to the first rounds).
+    pub fn steps_per_env(&self) -> Vec<usize> {
+        let total = self.steps_per_env_total() as usize;
+        let (base, rem) = (total / self.rounds, total % self.rounds);
+        (0..self.rounds).map(|r| base + (r < rem) as usize).collect()
+    }
+
+    /// Total gradient steps of the phase.
+    pub fn total_grad_steps(&self) -> u64 {
+        let collected = self.steps_per_env_total() * self.num_envs as u64;
+        (self.epochs * collected as f64 / self.batch_size as f64).ceil() as u64
+    }
+
+    /// Gradient steps after rounds `0..=r`, proportional to the cumulative aggregate size.
+    pub fn grad_steps_through(&self, round: usize) -> u64 {
+        let sizes = self.steps_per_env();
+        let mut agg = 0u128;
+        let mut cum = Vec::with_capacity(sizes.len());
+        for s in &sizes {
+            agg += *s as u128;
+            cum.push(agg);
+        }
+        let total: u128 = cum.iter().sum();
+        let upto: u128 = cum[..=round.min(cum.len() - 1)].iter().sum();
+        (self.total_grad_steps() as u128 * upto / total.max(1)) as u64
+    }
+
+    pub fn lr_schedule(&self) -> LinearThenConstant {
+        LinearThenConstant {
+            start: self.lr_start,
+            end: self.lr_end,
+            decay_steps: (self.lr_decay_fraction * self.total_grad_steps() as f64).round() as u64,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_plan_covers_the_budget_and_spreads_steps_by_aggregate_size() {
+        let c = ImitationConfig {
+            total_steps: 1000,
+            num_envs: 10,
+            rounds: 3,
+            epochs: 2.0,
+            batch_size: 10,
+            ..Default::default()
+        };
+        assert_eq!(c.steps_per_env(), [34, 33, 33]);
+        assert_eq!(c.total_grad_steps(), 200);
+        // aggregates 34, 67, 100 → shares 34/201, 101/201, 1
+        assert_eq!(c.grad_steps_through(0), 200 * 34 / 201);
+        assert_eq!(c.grad_steps_through(1), 200 * 101 / 201);
+        assert_eq!(c.grad_steps_through(2), 200);
+        assert_eq!(c.lr_schedule().decay_steps, 100);
+        assert_eq!(c.beta_at(2), 0.25);
+        assert_eq!(ImitationConfig { method: IlMethod::Bc, ..c.clone() }.beta_at(2), 1.0);
+        assert!(ImitationConfig { rounds: 0, ..c.clone() }.validate().is_err());
+        assert!(c.validate().is_ok());
+    }
+}

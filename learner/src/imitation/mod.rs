@@ -1,0 +1,24 @@
+//! Phase II — imitation: the corner student learns the teacher's actions.
+//!
+//! - [`dataset`]: frames + labels + episode links; H-frame windows built on demand.
+//! - [`collect`]: β-mixed rollouts (teacher with probability β per env per step, student
+//!   otherwise), always labelled with the teacher's action.
+//! - [`trainer`]: MSE regression of the student's mean onto the labels (Adam, data-parallel).
+//! - [`schedule`]: the paper's linear-then-constant learning rate and DAgger's β_i.
+//! - [`config`] / [`run`]: BC and DAgger as rounds of collect → aggregate → train with
+//!   checkpoints and exact resume at round boundaries.
+
+pub mod collect;
+pub mod config;
+pub mod dataset;
+mod parallel;
+pub mod run;
+pub mod schedule;
+pub mod trainer;
+
+pub use collect::{CollectOutput, CollectSpec, collect};
+pub use config::{IlMethod, ImitationConfig};
+pub use dataset::{EpisodeRecorder, FrameDataset};
+pub use run::{IlOutcome, IlSetup, rewind_metrics, run_imitation};
+pub use schedule::{BetaSchedule, LinearThenConstant};
+pub use trainer::StudentTrainer;

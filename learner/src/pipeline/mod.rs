@@ -1,0 +1,1 @@
+//! Teacher → imitation → RL for one track and method (being written).
