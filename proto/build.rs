@@ -10,6 +10,7 @@ const PROTOS: &[&str] = &[
     "proto/bootfly/v1/policy.proto",
     "proto/bootfly/v1/actors.proto",
     "proto/bootfly/v1/status.proto",
+    "proto/bootfly/v1/learner.proto",
 ];
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -21,6 +21,16 @@ pub enum Command {
     Eval(EvalArgs),
     /// Fly the scripted pilot and write the camera's rendered frames as PNG files.
     Render(RenderArgs),
+    /// Serve the learner (PPO on batches from remote actors) for a run config.
+    Learner(crate::commands::learner::LearnerArgs),
+    /// Run a stateless rollout worker for a coordinator.
+    Actor(crate::commands::actor::ActorArgs),
+    /// Serve the coordinator (plan, budgets, actors, evaluations, status, MCAP log).
+    Coordinator(crate::commands::coordinator::CoordinatorArgs),
+    /// Print a run's status (phase, samples/budget, policy version, evaluation, actors).
+    Status(crate::commands::status::StatusArgs),
+    /// Start the coordinator, the learner and N actor processes on loopback and train.
+    Train(crate::commands::train::TrainArgs),
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]

@@ -1,1 +1,29 @@
-//! `coordinator` — placeholder; filled by its issue.
+//! `coordinator` — owns a run: the plan and its budgets, the actors, evaluations, status and logs.
+//!
+//! - [`RunConfig`]: the run's TOML (`[plan]`, `[service]`, `[learner]`, `[teacher]`), validated
+//!   with the offending key named.
+//! - [`Registry`]: actors, their assignments and heartbeats; an actor silent for `lease_ms` is
+//!   declared dead and forgotten (its unsent batches were never counted).
+//! - [`CoordinatorService`]: `ActorService` (register, heartbeat) and `StatusService`
+//!   (`GetStatus`, `WatchStatus`).
+//! - [`RunLog`]: one MCAP file per run (resolved config, `charts/…`/`losses/…`/`perf/…` metrics,
+//!   evaluation summaries, status snapshots), JSON messages with JSON schemas.
+//! - [`run`](run::run): polls the learner's progress (budgets come from what the learner
+//!   accepted), evaluates the current policy every K samples and at the phase end with
+//!   `sim::evaluate`, and ends the run.
+//!
+//! Invariant: the coordinator never counts samples itself; every budget number is the learner's.
+
+mod config;
+mod error;
+mod mcap_log;
+mod registry;
+pub mod run;
+mod service;
+
+pub use config::{PlanConfig, RunConfig, ServiceSection};
+pub use error::CoordinatorError;
+pub use mcap_log::RunLog;
+pub use registry::Registry;
+pub use run::{CoordinatorOptions, RunOutcome};
+pub use service::CoordinatorService;

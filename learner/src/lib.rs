@@ -17,6 +17,7 @@
 //!   and RL from scratch, with an asymmetric critic.
 //! - [`pipeline`]: teacher → imitation → RL for one track and method, writing a run directory.
 //! - [`metrics`]: CleanRL-named JSON-lines metrics shared by the phases.
+//! - [`service`]: the learner as a gRPC service (remote actors feed the same algorithms).
 //!
 //! Invariant: nothing here names a burn backend; callers hand in a `Device`.
 
@@ -31,6 +32,7 @@ pub mod pipeline;
 pub mod ppo;
 pub mod reward_norm;
 pub mod rollout;
+pub mod service;
 pub mod teacher;
 pub mod vec_source;
 

@@ -1,8 +1,14 @@
 //! One module per subcommand.
 
+pub mod actor;
+pub mod coordinator;
 mod env_setup;
 mod eval;
+pub mod learner;
 mod render;
+mod service_setup;
+pub mod status;
+pub mod train;
 
 use crate::cli::{Cli, Command};
 
@@ -10,5 +16,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(a) => eval::run(a),
         Command::Render(a) => render::run(a),
+        Command::Learner(a) => learner::run(a),
+        Command::Actor(a) => actor::run(a),
+        Command::Coordinator(a) => coordinator::run(a),
+        Command::Status(a) => status::run(a),
+        Command::Train(a) => train::run(a),
     }
 }

@@ -1,0 +1,159 @@
+//! The coordinator's gRPC services: `ActorService` (register, heartbeat) and `StatusService`.
+
+use std::pin::Pin;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use proto::v1::actor_service_server::{ActorService, ActorServiceServer};
+use proto::v1::status_service_server::{StatusService, StatusServiceServer};
+use proto::v1::{
+    Assignment, CriticInput, GetStatusRequest, HeartbeatAction, HeartbeatRequest, HeartbeatResponse, ObsMode,
+    Phase, RegisterRequest, RegisterResponse, RunStatus, WatchStatusRequest,
+};
+use tokio::sync::{mpsc, watch};
+use tokio_stream::Stream;
+use tokio_stream::wrappers::ReceiverStream;
+use tonic::{Request, Response, Status};
+
+use crate::config::RunConfig;
+use crate::registry::Registry;
+
+/// State shared by the services and the run loop; clones share it.
+#[derive(Clone)]
+pub struct CoordinatorService {
+    cfg: Arc<RunConfig>,
+    learner_addr: Arc<str>,
+    env_toml: Arc<str>,
+    pub registry: Arc<Mutex<Registry>>,
+    /// The latest status snapshot (without the live actor list, added per request).
+    pub status: Arc<watch::Sender<RunStatus>>,
+    pub finished: Arc<AtomicBool>,
+}
+
+impl CoordinatorService {
+    pub fn new(cfg: RunConfig, learner_addr: String, initial: RunStatus) -> Self {
+        let lease = Duration::from_millis(u64::from(cfg.service.lease_ms));
+        let env_toml = toml::to_string(&cfg.teacher.env).unwrap_or_default();
+        Self {
+            cfg: Arc::new(cfg),
+            learner_addr: learner_addr.into(),
+            env_toml: env_toml.into(),
+            registry: Arc::new(Mutex::new(Registry::new(lease))),
+            status: Arc::new(watch::channel(initial).0),
+            finished: Arc::new(AtomicBool::new(false)),
+        }
+    }
+
+    pub fn registry(&self) -> std::sync::MutexGuard<'_, Registry> {
+        self.registry.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// The latest snapshot with the live actor list.
+    pub fn current_status(&self) -> RunStatus {
+        let mut s = self.status.borrow().clone();
+        s.actors = self.registry().status(Instant::now());
+        s
+    }
+
+    fn assignment(&self, actor_id: u64) -> Assignment {
+        let t = &self.cfg.teacher;
+        let e = self.cfg.actor_envs();
+        // Distinct, reproducible streams per actor: the run seed and the actor id.
+        let seed = t.seed.wrapping_mul(1_000_003).wrapping_add(actor_id.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        Assignment {
+            assignment_id: actor_id,
+            phase: Phase::Teacher.into(),
+            track: t.env.track.clone(),
+            obs_mode: ObsMode::State.into(),
+            history_len: 0,
+            critic_input: CriticInput::Obs.into(),
+            seed,
+            // sim::VecEnv derives env e's stream from (seed, e); the tag records that pair.
+            env_seeds: (0..e as u64).map(|i| seed ^ i).collect(),
+            num_envs: e as u32,
+            rollout_steps: t.rollout_steps as u32,
+            label_teacher: false,
+            teacher_execute_prob: 0.0,
+            env_config: self.env_toml.to_string(),
+        }
+    }
+
+    pub fn actor_server(&self) -> ActorServiceServer<Self> {
+        ActorServiceServer::new(self.clone())
+    }
+
+    pub fn status_server(&self) -> StatusServiceServer<Self> {
+        StatusServiceServer::new(self.clone())
+    }
+}
+
+#[tonic::async_trait]
+impl ActorService for CoordinatorService {
+    async fn register(
+        &self,
+        request: Request<RegisterRequest>,
+    ) -> Result<Response<RegisterResponse>, Status> {
+        let req = request.into_inner();
+        let name = format!("{}[{}]", req.name, req.pid);
+        let (actor_id, assignment) = self.registry().register(&name, |id| self.assignment(id));
+        tracing::info!(actor_id, %name, "actor registered");
+        Ok(Response::new(RegisterResponse {
+            actor_id,
+            assignment: Some(assignment),
+            learner_addr: self.learner_addr.to_string(),
+            heartbeat_interval_ms: self.cfg.service.heartbeat_interval_ms,
+            lease_ms: self.cfg.service.lease_ms,
+        }))
+    }
+
+    async fn heartbeat(
+        &self,
+        request: Request<HeartbeatRequest>,
+    ) -> Result<Response<HeartbeatResponse>, Status> {
+        let r = request.into_inner();
+        let known =
+            self.registry().heartbeat(r.actor_id, r.policy_version, r.samples_sent, r.samples_per_second);
+        let action = if self.finished.load(Ordering::Acquire) {
+            HeartbeatAction::Stop
+        } else if known {
+            HeartbeatAction::Continue
+        } else {
+            HeartbeatAction::RegisterAgain
+        };
+        Ok(Response::new(HeartbeatResponse { action: action.into(), assignment: None }))
+    }
+}
+
+#[tonic::async_trait]
+impl StatusService for CoordinatorService {
+    async fn get_status(&self, _request: Request<GetStatusRequest>) -> Result<Response<RunStatus>, Status> {
+        Ok(Response::new(self.current_status()))
+    }
+
+    type WatchStatusStream = Pin<Box<dyn Stream<Item = Result<RunStatus, Status>> + Send>>;
+
+    async fn watch_status(
+        &self,
+        request: Request<WatchStatusRequest>,
+    ) -> Result<Response<Self::WatchStatusStream>, Status> {
+        let ms = match request.into_inner().interval_ms {
+            0 => 1000,
+            ms => ms.max(50),
+        };
+        let (tx, rx) = mpsc::channel(1);
+        let me = self.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_millis(u64::from(ms)));
+            loop {
+                tick.tick().await;
+                let s = me.current_status();
+                let done = s.finished;
+                if tx.send(Ok(s)).await.is_err() || done {
+                    return;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}

@@ -1,0 +1,71 @@
+//! [`GrpcSource`]: the [`RolloutSource`] that remote actors feed. The training loop pulls from it
+//! exactly as it pulls from the in-process `VecEnvSource`.
+
+use policy::Policy;
+use proto::ObsMode;
+use tokio::sync::mpsc;
+use transport::ingest::VersionCell;
+
+use crate::error::LearnerError;
+use crate::rollout::{RolloutBatch, RolloutSource, SourceSpec};
+use crate::service::hub::PolicyHub;
+use crate::service::merge::merge_columns;
+
+pub struct GrpcSource {
+    spec: SourceSpec,
+    phase: proto::Phase,
+    obs_mode: ObsMode,
+    history_len: usize,
+    rx: mpsc::Receiver<RolloutBatch>,
+    version: VersionCell,
+    hub: PolicyHub,
+    pieces: Vec<RolloutBatch>,
+}
+
+impl GrpcSource {
+    pub fn new(
+        spec: SourceSpec,
+        (phase, obs_mode, history_len): (proto::Phase, ObsMode, usize),
+        rx: mpsc::Receiver<RolloutBatch>,
+        version: VersionCell,
+        hub: PolicyHub,
+    ) -> Self {
+        Self { spec, phase, obs_mode, history_len, rx, version, hub, pieces: Vec::new() }
+    }
+}
+
+impl RolloutSource for GrpcSource {
+    fn spec(&self) -> SourceSpec {
+        self.spec
+    }
+
+    /// Publishes the weights (a repeated version is already out). The version cell moves first, so an actor that already fetched the
+    /// new version can never be told that its batches come from the future.
+    fn set_policy(&mut self, policy: &Policy, version: u64) -> Result<(), LearnerError> {
+        if version == self.hub.current().version {
+            return Ok(());
+        }
+        let dims = (policy.obs_dim() / self.history_len.max(1), self.history_len, policy.action_dim());
+        let snap = PolicyHub::snapshot(version, self.phase, self.obs_mode, dims, policy.to_bytes()?);
+        self.version.set(version);
+        self.hub.publish(snap);
+        Ok(())
+    }
+
+    /// Blocks until pieces covering `n_envs` columns arrived (the ledger sizes them so they add up
+    /// exactly), then merges them. The last iteration of a phase may have fewer than `t_len` steps.
+    fn next_rollout(&mut self, batch: &mut RolloutBatch) -> Result<(), LearnerError> {
+        self.pieces.clear();
+        let mut cols = 0;
+        while cols < self.spec.n_envs {
+            let piece = self
+                .rx
+                .blocking_recv()
+                .ok_or_else(|| LearnerError::Source("the ingest service has stopped".into()))?;
+            cols += piece.n_envs;
+            self.pieces.push(piece);
+        }
+        merge_columns(&self.pieces, batch);
+        Ok(())
+    }
+}

@@ -1,0 +1,49 @@
+//! What the service subcommands share: the run config (exit 64 naming the key), the token, the
+//! bind policy (checked before any port opens), and the address file `bootfly train` waits for.
+
+use std::net::SocketAddr;
+use std::path::Path;
+
+use anyhow::Context;
+use coordinator::{CoordinatorError, RunConfig};
+use transport::AuthToken;
+
+use crate::config_error::ConfigError;
+
+/// Reads and validates a run config; every problem is a [`ConfigError`] naming its key.
+pub fn load_run_config(path: &Path) -> anyhow::Result<RunConfig> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| ConfigError::new("config", format!("cannot read {}: {e}", path.display())))?;
+    RunConfig::from_toml(&text).map_err(|e| match e {
+        CoordinatorError::Config { key, reason } => ConfigError::new(key, reason).into(),
+        other => anyhow::Error::from(other),
+    })
+}
+
+/// `--token`, else `BOOTFLY_TOKEN`.
+pub fn token(flag: Option<&str>) -> anyhow::Result<Option<AuthToken>> {
+    let raw =
+        flag.map(str::to_string).or_else(|| std::env::var("BOOTFLY_TOKEN").ok().filter(|t| !t.is_empty()));
+    raw.map(|t| AuthToken::new(t).map_err(|e| ConfigError::new("token", e.to_string()).into())).transpose()
+}
+
+/// Parses `--listen` and applies the bind policy: a non-loopback address without a token is a
+/// usage error (exit 64), before anything binds.
+pub fn listen_addr(s: &str, token: Option<&AuthToken>) -> anyhow::Result<SocketAddr> {
+    let addr: SocketAddr = s.parse().map_err(|e| ConfigError::new("listen", format!("`{s}`: {e}")))?;
+    transport::check_bind(addr, token).map_err(|e| ConfigError::new("listen", e.to_string()))?;
+    Ok(addr)
+}
+
+/// Writes the bound address atomically (temp file + rename), so a reader never sees half of it.
+pub fn write_addr_file(path: &Path, addr: SocketAddr) -> anyhow::Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, addr.to_string()).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    Ok(())
+}
+
+/// Ctrl-C / SIGTERM-free shutdown future for the services (ctrl-c only; `train` kills children).
+pub async fn ctrl_c() {
+    let _ = tokio::signal::ctrl_c().await;
+}

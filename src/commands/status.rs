@@ -1,0 +1,73 @@
+//! `bootfly status`: prints a run's status from the coordinator's StatusService.
+
+use clap::Args;
+use proto::v1::status_service_client::StatusServiceClient;
+use proto::v1::{GetStatusRequest, RunStatus};
+use transport::ClientConfig;
+
+use super::service_setup::token;
+
+#[derive(Args, Debug)]
+pub struct StatusArgs {
+    /// coordinator address (host:port)
+    #[arg(long)]
+    pub addr: String,
+    #[arg(long)]
+    pub token: Option<String>,
+}
+
+/// The human-readable status block (also what `bootfly train` prints at the end).
+pub fn render(s: &RunStatus) -> String {
+    let mut out = format!("run {}  phase {:?}  policy v{}\n", s.run_id, s.phase(), s.policy_version);
+    for p in &s.phases {
+        out += &format!(
+            "  {:?} ({}): {}/{} samples\n",
+            p.phase(),
+            p.algorithm,
+            p.accepted_samples,
+            p.budget_samples
+        );
+    }
+    out += &format!("  LR_pi {:.2e}  LR_V {:.2e}  eps {:.3}", s.lr_actor, s.lr_critic, s.clip_epsilon);
+    if let Some(a) = s.alpha {
+        out += &format!("  alpha {a:.3}");
+    }
+    out += "\n";
+    if let Some(l) = &s.learner {
+        out += &format!("  learner: {:.0} samples/s, {} updates\n", l.samples_per_second, l.updates);
+    }
+    if let Some(e) = &s.last_evaluation {
+        out += &format!(
+            "  last eval (v{} at {}): SR {:.1}%  MGE {:.3} m  LT {:.2} s  return {:.1}\n",
+            e.policy_version, e.at_samples, e.success_rate, e.mean_gate_error, e.mean_lap_time, e.mean_return
+        );
+    }
+    if let Some(i) = &s.ingest {
+        let rejected: u64 = i.rejections.iter().map(|r| r.batches).sum();
+        out += &format!("  ingest: {} batches accepted, {rejected} dropped/rejected\n", i.accepted_batches);
+    }
+    for a in &s.actors {
+        out += &format!(
+            "  actor {} {}: v{} {} samples {:.0}/s (heartbeat {} ms ago)\n",
+            a.actor_id, a.name, a.policy_version, a.samples_sent, a.samples_per_second, a.heartbeat_age_ms
+        );
+    }
+    if s.finished {
+        out += "  finished\n";
+    }
+    out
+}
+
+pub fn run(a: StatusArgs) -> anyhow::Result<()> {
+    let token = token(a.token.as_deref())?;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let s = rt.block_on(async {
+        let uri = if a.addr.contains("://") { a.addr.clone() } else { format!("http://{}", a.addr) };
+        let cfg = ClientConfig::default();
+        let ch = transport::client::connect(&uri, &cfg, token.as_ref()).await?;
+        let s = StatusServiceClient::new(ch).get_status(cfg.unary(GetStatusRequest {})).await?;
+        anyhow::Ok(s.into_inner())
+    })?;
+    print!("{}", render(&s));
+    Ok(())
+}

@@ -1,0 +1,215 @@
+//! `bootfly train`: the whole service on one machine — the learner, the coordinator and N actor
+//! processes (children of this binary) on loopback ports picked by the OS, with progress on
+//! stdout and everything left in a run directory: `learner/` (config, checkpoint, policy.bin),
+//! `run.mcap`, one log per process and `summary.json`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use proto::v1::GetStatusRequest;
+use proto::v1::status_service_client::StatusServiceClient;
+use transport::ClientConfig;
+
+use super::service_setup::load_run_config;
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    #[arg(long)]
+    pub config: PathBuf,
+    /// actor processes
+    #[arg(long, default_value_t = 2)]
+    pub actors: usize,
+    /// run directory (default runs/<plan.name>-<unix time>)
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// seconds between progress lines
+    #[arg(long, default_value_t = 2.0)]
+    pub progress_every: f64,
+}
+
+/// Children are killed when this drops (an error or Ctrl-C must not leave actors behind).
+struct Children(Vec<(String, Child)>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn spawn(name: &str, args: &[&str], dir: &Path, envs: &[(&str, &str)]) -> anyhow::Result<Child> {
+    let log = std::fs::File::create(dir.join(format!("{name}.log")))?;
+    let mut cmd = Command::new(std::env::current_exe()?);
+    cmd.args(args).stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
+    for (k, v) in envs {
+        cmd.env(k, v);
+    }
+    cmd.spawn().with_context(|| format!("starting the {name}"))
+}
+
+/// Polls for the child's address file; fails if the child exits first.
+fn wait_addr(path: &Path, child: &mut Child, what: &str, within: Duration) -> anyhow::Result<String> {
+    let deadline = Instant::now() + within;
+    loop {
+        if let Ok(s) = std::fs::read_to_string(path) {
+            return Ok(s.trim().to_string());
+        }
+        if let Some(status) = child.try_wait()? {
+            bail!("the {what} exited ({status}) before listening; see its log");
+        }
+        if Instant::now() > deadline {
+            bail!("the {what} did not start listening within {within:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+pub fn run(a: TrainArgs) -> anyhow::Result<()> {
+    let cfg = load_run_config(&a.config)?;
+    if a.actors == 0 {
+        return Err(crate::config_error::ConfigError::new("actors", "need at least one actor").into());
+    }
+    let stamp = SystemTime::now().duration_since(UNIX_EPOCH)?.as_secs();
+    let dir = a.run_dir.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{}-{stamp}", cfg.plan.name)));
+    std::fs::create_dir_all(&dir)?;
+    std::fs::copy(&a.config, dir.join("run.toml"))?;
+    let config = a.config.to_str().context("config path is not UTF-8")?;
+    let d = |p: &str| dir.join(p).to_string_lossy().into_owned();
+    let started = Instant::now();
+    let mut kids = Children(Vec::new());
+
+    let (learner_addr_file, coord_addr_file) = (dir.join("learner.addr"), dir.join("coordinator.addr"));
+    let _ = std::fs::remove_file(&learner_addr_file);
+    let _ = std::fs::remove_file(&coord_addr_file);
+    let learner_dir = d("learner");
+    let laf = d("learner.addr");
+    let mut learner = spawn(
+        "learner",
+        &[
+            "learner",
+            "--config",
+            config,
+            "--listen",
+            "127.0.0.1:0",
+            "--run-dir",
+            &learner_dir,
+            "--addr-file",
+            &laf,
+        ],
+        &dir,
+        &[("RAYON_NUM_THREADS", "1")],
+    )?;
+    let learner_addr = wait_addr(&learner_addr_file, &mut learner, "learner", Duration::from_secs(60))?;
+    kids.0.push(("learner".into(), learner));
+    let (run_dir, caf) = (d(""), d("coordinator.addr"));
+    let mut coord = spawn(
+        "coordinator",
+        &[
+            "coordinator",
+            "--config",
+            config,
+            "--learner",
+            &learner_addr,
+            "--listen",
+            "127.0.0.1:0",
+            "--run-dir",
+            &run_dir,
+            "--addr-file",
+            &caf,
+        ],
+        &dir,
+        &[],
+    )?;
+    let coord_addr = wait_addr(&coord_addr_file, &mut coord, "coordinator", Duration::from_secs(60))?;
+    println!("learner {learner_addr}  coordinator {coord_addr}  run directory {}", dir.display());
+    for i in 0..a.actors {
+        let name = format!("actor-{i}");
+        let c = spawn(
+            &name,
+            &["actor", "--coordinator", &coord_addr, "--name", &name],
+            &dir,
+            &[("RAYON_NUM_THREADS", "1")],
+        )?;
+        kids.0.push((name, c));
+    }
+
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let uri = format!("http://{coord_addr}");
+    let ccfg = ClientConfig::default();
+    let mut last = None;
+    let every = Duration::from_secs_f64(a.progress_every.max(0.1));
+    let mut next_print = Instant::now();
+    let code = loop {
+        if let Some(status) = coord.try_wait()? {
+            break status;
+        }
+        if let Some((_, l)) = kids.0.iter_mut().find(|(n, _)| n == "learner")
+            && let Some(status) = l.try_wait()?
+            && !status.success()
+        {
+            bail!("the learner exited ({status}); see {}", dir.join("learner.log").display());
+        }
+        if Instant::now() >= next_print {
+            next_print += every;
+            let s = rt.block_on(async {
+                let ch = transport::client::connect(&uri, &ccfg, None).await.ok()?;
+                StatusServiceClient::new(ch).get_status(ccfg.unary(GetStatusRequest {})).await.ok()
+            });
+            if let Some(s) = s.map(|r| r.into_inner()) {
+                if let Some(p) = s.phases.first() {
+                    println!(
+                        "[{:6.1}s] teacher {}/{} samples  v{}  {} actors  {:.0} samples/s",
+                        started.elapsed().as_secs_f64(),
+                        p.accepted_samples,
+                        p.budget_samples,
+                        s.policy_version,
+                        s.actors.len(),
+                        s.learner.as_ref().map_or(0.0, |l| l.samples_per_second)
+                    );
+                }
+                last = Some(s);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let wall = started.elapsed().as_secs_f64();
+    if !code.success() {
+        bail!("the coordinator exited ({code}); see {}", dir.join("coordinator.log").display());
+    }
+    // The learner exits on the coordinator's stop; actors on their STOP heartbeat.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    for (_, c) in &mut kids.0 {
+        while c.try_wait()?.is_none() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    let learner_state =
+        std::fs::read_to_string(dir.join("learner/checkpoint/service.json")).unwrap_or_default();
+    let state: serde_json::Value = serde_json::from_str(&learner_state).unwrap_or_default();
+    let accepted = state["accepted"].as_u64().unwrap_or(0);
+    let learner_sps = last.as_ref().and_then(|s| s.learner.as_ref()).map_or(0.0, |l| l.samples_per_second);
+    let summary = serde_json::json!({
+        "accepted_samples": accepted,
+        "budget_samples": cfg.teacher.total_steps,
+        "actors": a.actors,
+        "wall_s": wall,
+        "samples_per_second_wall": accepted as f64 / wall.max(1e-9),
+        "learner_samples_per_second": learner_sps,
+    });
+    std::fs::write(dir.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
+    println!(
+        "done: {accepted}/{} samples in {wall:.1} s ({:.0} samples/s end to end); run directory {}",
+        cfg.teacher.total_steps,
+        accepted as f64 / wall.max(1e-9),
+        dir.display()
+    );
+    if let Some(s) = &last {
+        print!("{}", super::status::render(s));
+    }
+    Ok(())
+}
