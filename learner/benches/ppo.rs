@@ -7,7 +7,7 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use learner::{PpoConfig, PpoLearner, RolloutBatch};
 use policy::burn::tensor::Device;
-use policy::{ActorConfig, CriticConfig, Policy};
+use policy::{Activation, ActorConfig, CriticConfig, NetConfig, Policy};
 use sim::Rng;
 
 const PRIV: usize = 34;
@@ -36,28 +36,43 @@ fn bench_update(c: &mut Criterion) {
     g.sample_size(10);
 
     // Teacher: 16384 samples, one epoch of 4 minibatches of 4096.
-    let teacher_cfg = PpoConfig { epochs: 1, minibatches: 4, ..PpoConfig::default() };
     let batch = synthetic_batch(128, 128, PRIV, 1);
-    let mut ppo = PpoLearner::new(
-        teacher_cfg,
-        ActorConfig::teacher(PRIV),
-        CriticConfig::privileged(PRIV),
-        128,
-        1,
-        &device,
-    )
-    .unwrap();
-    g.throughput(Throughput::Elements(batch.len() as u64));
-    g.bench_function("teacher_mlp_16384x1_mb4096", |bch| bch.iter(|| ppo.update(&batch).unwrap()));
+    for threads in [1usize, 2] {
+        for act in [Activation::Tanh, Activation::Relu] {
+            let cfg = PpoConfig { epochs: 1, minibatches: 4, threads, ..PpoConfig::default() };
+            let mut actor = ActorConfig::teacher(PRIV);
+            let mut critic = CriticConfig::privileged(PRIV);
+            for net in [&mut actor.net, &mut critic.net] {
+                if let NetConfig::Mlp { activation, .. } = net {
+                    *activation = act;
+                }
+            }
+            let mut ppo = PpoLearner::new(cfg, actor, critic, 128, 1, &device).unwrap();
+            g.throughput(Throughput::Elements(batch.len() as u64));
+            let name = format!("teacher_mlp_{act:?}_16384x1_mb4096_t{threads}");
+            g.bench_function(name, |bch| bch.iter(|| ppo.update(&batch).unwrap()));
+        }
+    }
 
-    // Student: TCN over 32 corner frames, asymmetric MLP critic; 2048 samples, 4 × 512.
-    let student_cfg = PpoConfig { epochs: 1, minibatches: 4, ..PpoConfig::default() };
-    let actor = ActorConfig::student_corners(32);
-    let batch = synthetic_batch(32, 64, actor.obs_dim(), 2);
-    let mut ppo =
-        PpoLearner::new(student_cfg, actor, CriticConfig::privileged(PRIV), 64, 2, &device).unwrap();
-    g.throughput(Throughput::Elements(batch.len() as u64));
-    g.bench_function("student_tcn_h32_2048x1_mb512", |bch| bch.iter(|| ppo.update(&batch).unwrap()));
+    // Student: TCN over 32 corner frames, asymmetric MLP critic; 2048 samples, 4 × 512. The
+    // default strided TCN against the stride-1 dilated stack [1, 2, 4].
+    let strided = ActorConfig::student_corners(32);
+    let mut dilated = strided.clone();
+    if let NetConfig::Tcn { tcn, .. } = &mut dilated.net {
+        tcn.dilations = vec![1, 2, 4];
+        tcn.strides = vec![1, 1, 1];
+    }
+    let batch = synthetic_batch(32, 64, strided.obs_dim(), 2);
+    for (kind, actor) in [("strided", &strided), ("dilated", &dilated)] {
+        for threads in [1usize, 2] {
+            let cfg = PpoConfig { epochs: 1, minibatches: 4, threads, ..PpoConfig::default() };
+            let critic = CriticConfig::privileged(PRIV);
+            let mut ppo = PpoLearner::new(cfg, actor.clone(), critic, 64, 2, &device).unwrap();
+            g.throughput(Throughput::Elements(batch.len() as u64));
+            let name = format!("student_tcn_{kind}_h32_2048x1_mb512_t{threads}");
+            g.bench_function(name, |bch| bch.iter(|| ppo.update(&batch).unwrap()));
+        }
+    }
     g.finish();
 }
 
@@ -67,7 +82,7 @@ fn bench_inference(c: &mut Criterion) {
     for (name, cfg, n) in [
         ("teacher_b128", ActorConfig::teacher(PRIV), 128usize),
         ("teacher_b256", ActorConfig::teacher(PRIV), 256),
-        ("student_tcn_h32_b256", ActorConfig::student_corners(32), 256),
+        ("student_tcn_strided_h32_b256", ActorConfig::student_corners(32), 256),
     ] {
         let policy = Policy::new(&cfg, 1, &device).unwrap();
         let mut rng = Rng::new(3);

@@ -6,12 +6,14 @@ use serde::{Deserialize, Serialize};
 
 /// A pointwise activation for hidden layers.
 ///
-/// CleanRL's continuous-control PPO uses `tanh`; ReLU/ELU are kept for the TCN and for experiments.
+/// CleanRL's continuous-control PPO uses `tanh`; bootfly defaults to ReLU because burn's flex
+/// backend evaluates tanh/ELU elementwise through libm, ~3× the cost of the whole PPO update
+/// with ReLU at these sizes (`learner/benches/ppo.rs`). Tanh and ELU stay available.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum Activation {
-    #[default]
     Tanh,
+    #[default]
     Relu,
     Elu,
 }

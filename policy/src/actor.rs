@@ -60,7 +60,7 @@ impl Actor {
     pub fn new(cfg: &ActorConfig, rng: &mut Rng, device: &Device) -> Result<Self, PolicyError> {
         cfg.validate()?;
         let net = Net::new(&cfg.net, cfg.action_dim, init::POLICY_HEAD_GAIN, rng, device)?;
-        let log_std = Param::from_tensor(Tensor::full([cfg.action_dim], cfg.init_log_std, device));
+        let log_std = init::param(Tensor::full([cfg.action_dim], cfg.init_log_std, device), rng);
         Ok(Self { net, log_std })
     }
 

@@ -4,7 +4,7 @@
 //! from its own seeded stream so that "same seed → same network" holds on every backend and
 //! across burn releases.
 
-use burn::module::Param;
+use burn::module::{Param, ParamId};
 use burn::nn::Linear;
 use burn::tensor::{Device, Tensor, TensorData};
 use sim::Rng;
@@ -52,12 +52,21 @@ pub fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut Rng) -> Vec<f32
     out
 }
 
+/// A trainable parameter whose id is drawn from `rng` rather than burn's random generator, so a
+/// seeded network serialises to identical bytes (ids travel with the weights and key optimiser
+/// state). Ids only need to be unique within one network.
+pub fn param<const D: usize>(value: Tensor<D>, rng: &mut Rng) -> Param<Tensor<D>> {
+    let mut p = Param::from_tensor(value);
+    p.id = ParamId::from(rng.next_u64());
+    p
+}
+
 /// A burn `Linear` (row layout: weight `[d_in, d_out]`) with orthogonal weight and zero bias.
 pub fn linear(d_in: usize, d_out: usize, gain: f64, rng: &mut Rng, device: &Device) -> Linear {
     let w = orthogonal(d_in, d_out, gain, rng);
     Linear {
-        weight: Param::from_tensor(Tensor::from_data(TensorData::new(w, [d_in, d_out]), device)),
-        bias: Some(Param::from_tensor(Tensor::zeros([d_out], device))),
+        weight: param(Tensor::from_data(TensorData::new(w, [d_in, d_out]), device), rng),
+        bias: Some(param(Tensor::zeros([d_out], device), rng)),
     }
 }
 

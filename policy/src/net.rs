@@ -21,9 +21,10 @@ pub enum NetConfig {
 }
 
 impl NetConfig {
-    /// The paper's teacher / critic body: `input_dim → 256 → 256`, tanh as in CleanRL.
+    /// The paper's teacher / critic body: `input_dim → 256 → 256`. ReLU rather than CleanRL's
+    /// tanh: burn's CPU tanh is a scalar libm call and made PPO updates 3× slower (measured).
     pub fn mlp(input_dim: usize) -> Self {
-        NetConfig::Mlp { input_dim, hidden: vec![256, 256], activation: Activation::Tanh }
+        NetConfig::Mlp { input_dim, hidden: vec![256, 256], activation: Activation::Relu }
     }
 
     /// The paper's student body: 3-layer TCN over H corner frames → 128 → 2-layer MLP.
@@ -31,7 +32,7 @@ impl NetConfig {
         NetConfig::Tcn {
             tcn: TcnConfig::corners(history),
             hidden: vec![256, 256],
-            activation: Activation::Tanh,
+            activation: Activation::Relu,
         }
     }
 

@@ -2,12 +2,18 @@
 //!
 //! Input: a flat `[B, H·F]` history, oldest frame first, each frame `F` floats (e.g. 32 corner
 //! coordinates, or corners ‖ a 128-d image embedding). Each *stream* — a contiguous slice of the
-//! frame — gets its own stack of dilated **causal** 1-D convolutions over time, then the whole
-//! `[C, H]` feature map is flattened into a fixed-size embedding. Flattening (rather than taking
-//! the last step) makes the full window visible whatever the receptive field of the conv stack;
-//! causality keeps the per-step features meaningful as "what was known at step t".
+//! frame — gets its own stack of **causal** 1-D convolutions over time (kernel `k`, per-layer
+//! dilation and stride), then the final `[C, L]` feature map is flattened into a fixed-size
+//! embedding. Flattening (rather than taking the last step) makes the whole window visible
+//! whatever the receptive field; causality keeps each feature "what was known at its step".
+//!
+//! Strides: a stride-2 layer halves the time axis, growing the receptive field like a dilation of
+//! 2 would, at half the cost. The paper's 3 layers as `strides = [2, 2, 2]` cost ≈ 3.6× fewer
+//! multiply-adds than stride-1 dilations `[1, 2, 4]` at H = 32 (measured in `learner/benches`).
+//! Padding is on the left only and sized so that the *last* output of every layer ends exactly at
+//! the newest input: no output ever sees a later frame, and the newest frame is never dropped.
 
-use burn::module::{Module, Param};
+use burn::module::Module;
 use burn::nn::conv::Conv1d;
 use burn::nn::{Linear, PaddingConfig1d};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -32,20 +38,25 @@ pub struct TcnConfig {
     pub kernel: usize,
     /// One dilation per conv layer; the paper's TCN has 3 layers.
     pub dilations: Vec<usize>,
+    /// One stride per conv layer (same length as `dilations`); must not exceed the kernel's span
+    /// `(kernel - 1)·dilation + 1`, or frames would fall between windows.
+    pub strides: Vec<usize>,
     /// Width of each stream's temporal embedding (paper: 128).
     pub embed: usize,
     pub activation: Activation,
 }
 
 impl TcnConfig {
-    /// The paper's corner student: H frames of 32 corner coordinates, 3 layers × 64 channels.
+    /// The paper's corner student: H frames of 32 corner coordinates, 3 causal conv layers × 64
+    /// channels (kernel 3, stride 2), 128-d embedding.
     pub fn corners(history: usize) -> Self {
         Self {
             history,
             streams: vec![32],
             channels: 64,
             kernel: 3,
-            dilations: vec![1, 2, 4],
+            dilations: vec![1, 1, 1],
+            strides: vec![2, 2, 2],
             embed: 128,
             activation: Activation::Relu,
         }
@@ -65,6 +76,16 @@ impl TcnConfig {
         self.embed * self.streams.len()
     }
 
+    /// Time-axis length after every layer (`ceil(L / stride)`), input first.
+    pub fn lengths(&self) -> Vec<usize> {
+        let mut l = vec![self.history];
+        for &s in &self.strides {
+            let last = *l.last().expect("non-empty");
+            l.push(last.div_ceil(s));
+        }
+        l
+    }
+
     pub fn validate(&self) -> Result<(), PolicyError> {
         let bad = |key, reason: &str| Err(PolicyError::Config { key, reason: reason.to_string() });
         if self.history == 0 {
@@ -79,11 +100,19 @@ impl TcnConfig {
         if self.dilations.is_empty() || self.dilations.contains(&0) {
             return bad("tcn.dilations", "needs at least one layer, each dilation ≥ 1");
         }
+        if self.strides.len() != self.dilations.len() || self.strides.contains(&0) {
+            return bad("tcn.strides", "one stride ≥ 1 per layer (same length as dilations)");
+        }
+        for (&s, &d) in self.strides.iter().zip(&self.dilations) {
+            if s > (self.kernel - 1) * d + 1 {
+                return bad("tcn.strides", "a stride larger than the kernel span skips frames");
+            }
+        }
         Ok(())
     }
 }
 
-/// One stream: causal dilated convs over its slice of every frame, then a flatten + linear embed.
+/// One stream: causal convs over its slice of every frame, then a flatten + linear embed.
 #[derive(Module, Debug)]
 pub struct TcnStream {
     pub convs: Vec<Conv1d>,
@@ -103,48 +132,71 @@ pub struct TcnEncoder {
     pub frame_dim: usize,
 }
 
+/// Left padding that makes the last window of a layer end at its last input:
+/// `(L_out - 1)·s + (k - 1)·d - (L_in - 1)` (non-negative when `s ≤ (k-1)·d + 1`).
+fn left_padding(l_in: usize, s: usize, k: usize, d: usize) -> usize {
+    let l_out = l_in.div_ceil(s);
+    (l_out - 1) * s + (k - 1) * d + 1 - l_in
+}
+
+#[allow(clippy::too_many_arguments)]
 fn causal_conv(
     c_in: usize,
     c_out: usize,
     kernel: usize,
     dilation: usize,
+    stride: usize,
+    l_in: usize,
     rng: &mut Rng,
     device: &Device,
 ) -> Conv1d {
     // torch's orthogonal_ flattens a conv weight to [c_out, c_in·k]; burn's layout is the same.
     let w = init::orthogonal(c_out, c_in * kernel, init::HIDDEN_GAIN, rng);
     Conv1d {
-        weight: Param::from_tensor(Tensor::from_data(TensorData::new(w, [c_out, c_in, kernel]), device)),
-        bias: Some(Param::from_tensor(Tensor::zeros([c_out], device))),
-        stride: 1,
+        weight: init::param(Tensor::from_data(TensorData::new(w, [c_out, c_in, kernel]), device), rng),
+        bias: Some(init::param(Tensor::zeros([c_out], device), rng)),
+        stride,
         kernel_size: kernel,
         dilation,
         groups: 1,
-        // Left-only padding: output step t sees inputs t-(k-1)d ..= t and nothing later.
-        padding: PaddingConfig1d::Explicit((kernel - 1) * dilation, 0),
+        padding: PaddingConfig1d::Explicit(left_padding(l_in, stride, kernel, dilation), 0),
     }
 }
 
 impl TcnEncoder {
     pub fn new(cfg: &TcnConfig, rng: &mut Rng, device: &Device) -> Result<Self, PolicyError> {
         cfg.validate()?;
+        let lengths = cfg.lengths();
+        let l_final = *lengths.last().expect("non-empty");
         let mut streams = Vec::with_capacity(cfg.streams.len());
         let mut offset = 0;
         for &width in &cfg.streams {
             let mut convs = Vec::with_capacity(cfg.dilations.len());
             let mut c_in = width;
-            for &d in &cfg.dilations {
-                convs.push(causal_conv(c_in, cfg.channels, cfg.kernel, d, rng, device));
+            for (l, (&d, &s)) in cfg.dilations.iter().zip(&cfg.strides).enumerate() {
+                convs.push(causal_conv(c_in, cfg.channels, cfg.kernel, d, s, lengths[l], rng, device));
                 c_in = cfg.channels;
             }
-            let embed = init::linear(cfg.channels * cfg.history, cfg.embed, init::HIDDEN_GAIN, rng, device);
+            let embed = init::linear(cfg.channels * l_final, cfg.embed, init::HIDDEN_GAIN, rng, device);
             streams.push(TcnStream { convs, embed, offset, width, activation: cfg.activation });
             offset += width;
         }
         Ok(Self { streams, history: cfg.history, frame_dim: offset })
     }
 
-    /// The conv feature map `[B, C, H]` of one stream (exposed for the causality test).
+    /// For each step of the final conv feature map, the newest input frame it has seen.
+    pub fn output_times(&self) -> Vec<usize> {
+        let mut times: Vec<usize> = (0..self.history).collect();
+        for conv in &self.streams[0].convs {
+            let l_in = times.len();
+            let l_out = l_in.div_ceil(conv.stride);
+            // Output j's window ends at input index l_in-1 - (l_out-1-j)·stride.
+            times = (0..l_out).map(|j| times[l_in - 1 - (l_out - 1 - j) * conv.stride]).collect();
+        }
+        times
+    }
+
+    /// The final conv feature map `[B, C, L]` of one stream (exposed for the causality test).
     pub fn conv_features(&self, stream: usize, obs: Tensor<2>) -> Tensor<3> {
         let [b, _] = obs.dims();
         let frames: Tensor<3> = obs.reshape([b, self.history, self.frame_dim]);
@@ -153,8 +205,7 @@ impl TcnEncoder {
 
     fn stream_features(&self, s: &TcnStream, frames: Tensor<3>) -> Tensor<3> {
         // [B, H, F] → this stream's slice → channels-first [B, width, H] for conv1d.
-        let x = frames.narrow(2, s.offset, s.width).swap_dims(1, 2);
-        let mut h = x;
+        let mut h = frames.narrow(2, s.offset, s.width).swap_dims(1, 2);
         for conv in &s.convs {
             h = s.activation.apply(conv.forward(h));
         }
@@ -169,8 +220,7 @@ impl TcnEncoder {
             .streams
             .iter()
             .map(|s| {
-                let h = self.stream_features(s, frames.clone());
-                let flat: Tensor<2> = h.flatten(1, 2);
+                let flat: Tensor<2> = self.stream_features(s, frames.clone()).flatten(1, 2);
                 s.activation.apply(s.embed.forward(flat))
             })
             .collect();
@@ -179,5 +229,29 @@ impl TcnEncoder {
         } else {
             Tensor::cat(embeds, 1)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn padding_aligns_the_last_window_with_the_newest_frame() {
+        for (l, s, k, d) in [(32, 2, 3, 1), (31, 2, 3, 1), (1, 2, 3, 1), (32, 1, 3, 4), (7, 3, 3, 1)] {
+            let p = left_padding(l, s, k, d);
+            let l_out = l.div_ceil(s);
+            // Padded length must yield exactly l_out windows, the last ending at the last input.
+            assert_eq!((l + p - (k - 1) * d - 1) / s + 1, l_out, "{l} {s} {k} {d}");
+            assert_eq!((l_out - 1) * s + (k - 1) * d, l + p - 1);
+        }
+    }
+
+    #[test]
+    fn strides_beyond_the_kernel_span_are_rejected() {
+        let cfg = TcnConfig { kernel: 2, strides: vec![3, 1, 1], ..TcnConfig::corners(8) };
+        assert!(cfg.validate().is_err());
+        let cfg = TcnConfig { strides: vec![2, 2], ..TcnConfig::corners(8) };
+        assert!(cfg.validate().is_err());
     }
 }

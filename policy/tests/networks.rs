@@ -49,35 +49,43 @@ fn tcn_shapes_for_every_history_length() {
     }
 }
 
+/// Changing frame t must not change any conv feature whose newest input frame is before t, and
+/// must change the first one that sees t — for the strided default and a stride-1 dilated stack.
 #[test]
 fn tcn_is_causal_in_time() {
     let d = dev();
-    let cfg = TcnConfig::corners(16);
-    let enc = TcnEncoder::new(&cfg, &mut Rng::new(5), &d).unwrap();
     let (h, f) = (16, 32);
-    let base = data(h * f, 6);
-    let feats = |x: &[f32]| {
-        let t = Tensor::<2>::from_data(TensorData::new(x.to_vec(), [1, h * f]), &d);
-        to_vec(enc.conv_features(0, t)) // [1, C, H] row-major
-    };
-    let f0 = feats(&base);
-    let c = cfg.channels;
-    for t_changed in [0usize, 7, 15] {
-        let mut x = base.clone();
-        for v in &mut x[t_changed * f..(t_changed + 1) * f] {
-            *v += 0.5;
-        }
-        let f1 = feats(&x);
-        for ch in 0..c {
-            for t in 0..h {
-                let (a, b) = (f0[ch * h + t], f1[ch * h + t]);
-                if t < t_changed {
-                    assert_eq!(a, b, "step {t} saw the future change at {t_changed}");
+    for cfg in [
+        TcnConfig::corners(h),
+        TcnConfig { dilations: vec![1, 2, 4], strides: vec![1, 1, 1], ..TcnConfig::corners(h) },
+    ] {
+        let enc = TcnEncoder::new(&cfg, &mut Rng::new(5), &d).unwrap();
+        let times = enc.output_times();
+        let l = times.len();
+        assert_eq!(l, *cfg.lengths().last().unwrap());
+        assert_eq!(*times.last().unwrap(), h - 1, "the last feature must see the newest frame");
+        let base = data(h * f, 6);
+        let feats = |x: &[f32]| {
+            let t = Tensor::<2>::from_data(TensorData::new(x.to_vec(), [1, h * f]), &d);
+            to_vec(enc.conv_features(0, t)) // [1, C, L] row-major
+        };
+        let f0 = feats(&base);
+        let c = cfg.channels;
+        for t_changed in [0usize, 7, 15] {
+            let mut x = base.clone();
+            for v in &mut x[t_changed * f..(t_changed + 1) * f] {
+                *v += 0.5;
+            }
+            let f1 = feats(&x);
+            for (j, &tj) in times.iter().enumerate() {
+                let differs = (0..c).any(|ch| f0[ch * l + j] != f1[ch * l + j]);
+                if tj < t_changed {
+                    assert!(!differs, "step {j} (time {tj}) saw the future change at {t_changed}");
                 }
             }
+            let first = times.iter().position(|&tj| tj >= t_changed).unwrap();
+            assert!((0..c).any(|ch| f0[ch * l + first] != f1[ch * l + first]), "frame {t_changed} unseen");
         }
-        let changed_at_t = (0..c).any(|ch| f0[ch * h + t_changed] != f1[ch * h + t_changed]);
-        assert!(changed_at_t, "step {t_changed} must see its own input");
     }
 }
 
@@ -90,8 +98,7 @@ fn two_stream_tcn_concatenates_embeddings() {
     assert_eq!(enc.forward(x).dims(), [2, 256]);
 }
 
-/// Same seed → same weights (compared through outputs: burn's parameter ids, which the bytes
-/// carry, are random per process).
+/// Same seed → same weights, and the same bytes (parameter ids are seeded too).
 #[test]
 fn same_seed_same_network() {
     let d = dev();
@@ -105,6 +112,8 @@ fn same_seed_same_network() {
     };
     assert!(out(9) == out(9), "same seed must give the same network");
     assert!(out(9) != out(10), "different seeds must differ");
+    let bytes = |seed| Policy::new(&cfg, seed, &d).unwrap().to_bytes().unwrap();
+    assert!(bytes(9) == bytes(9), "same seed must give the same bytes");
 }
 
 #[test]

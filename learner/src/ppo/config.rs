@@ -34,6 +34,9 @@ pub struct PpoConfig {
     pub normalize_reward: bool,
     /// Clip of the scaled reward.
     pub reward_clip: f32,
+    /// Threads each minibatch's gradient is computed on (row shards, see `ppo::minibatch`).
+    /// Results are deterministic for a given value but differ in rounding between values.
+    pub threads: usize,
 }
 
 impl Default for PpoConfig {
@@ -55,6 +58,7 @@ impl Default for PpoConfig {
             target_kl: None,
             normalize_reward: true,
             reward_clip: 10.0,
+            threads: 2,
         }
     }
 }
@@ -67,6 +71,9 @@ impl PpoConfig {
         }
         if !(0.0..=1.0).contains(&self.gae_lambda) {
             return bad("ppo.gae_lambda", "must be in [0, 1]");
+        }
+        if self.threads == 0 {
+            return bad("ppo.threads", "must be ≥ 1");
         }
         if self.epochs == 0 || self.minibatches == 0 {
             return bad("ppo.epochs", "epochs and minibatches must be ≥ 1");

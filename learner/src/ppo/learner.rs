@@ -2,10 +2,10 @@
 //! batches into parameter updates.
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use policy::burn;
-use policy::{Actor, ActorConfig, Critic, CriticConfig, Policy, RunningNorm, gaussian};
+use policy::{Actor, ActorConfig, Critic, CriticConfig, Policy, RunningNorm};
 use serde::{Deserialize, Serialize};
 use sim::Rng;
 
@@ -13,7 +13,7 @@ use crate::error::LearnerError;
 use crate::gae::{GaeInput, gae};
 use crate::ppo::config::{PpoConfig, PpoHyper};
 use crate::ppo::grad::clip_global_norm;
-use crate::ppo::loss::{policy_loss, value_loss};
+use crate::ppo::minibatch::{Minibatch, ShardSpec, minibatch_grads};
 use crate::reward_norm::RewardNorm;
 use crate::rollout::RolloutBatch;
 
@@ -92,11 +92,6 @@ fn gather(src: &[f32], dim: usize, idx: &[usize]) -> Vec<f32> {
 
 fn tensor2(v: Vec<f32>, rows: usize, cols: usize, d: &Device) -> Tensor<2> {
     Tensor::from_data(TensorData::new(v, [rows, cols]), d)
-}
-
-fn tensor1(v: Vec<f32>, d: &Device) -> Tensor<1> {
-    let n = v.len();
-    Tensor::from_data(TensorData::new(v, [n]), d)
 }
 
 impl PpoLearner {
@@ -352,7 +347,16 @@ impl PpoLearner {
         };
         let c_obs = self.normalized_critic(&batch.critic_obs)?;
         let hyper = self.hyper.clone();
-        let clip_v = self.config.clip_value_loss.then_some(hyper.clip);
+        let spec = ShardSpec {
+            da,
+            dc,
+            na,
+            clip: hyper.clip,
+            clip_value: self.config.clip_value_loss.then_some(hyper.clip),
+            ent_coef: hyper.ent_coef,
+            vf_coef: self.config.vf_coef,
+            train_actor: hyper.train_actor,
+        };
         let mb_size = (n / self.config.minibatches).max(1);
         sc.perm.clear();
         sc.perm.extend(0..n);
@@ -370,40 +374,27 @@ impl PpoLearner {
                 // The remainder of an uneven split joins the last minibatch.
                 let end = if k + 1 == n_mb { n } else { (k + 1) * mb_size };
                 let idx = &sc.perm[k * mb_size..end];
-                let m = idx.len();
                 let mut adv: Vec<f32> = idx.iter().map(|&i| sc.adv[i]).collect();
-                if self.config.norm_adv && m > 1 {
+                if self.config.norm_adv && idx.len() > 1 {
                     normalize_in_place(&mut adv);
                 }
-                let ret = tensor1(idx.iter().map(|&i| sc.ret[i]).collect(), &self.device);
-                let old_v = tensor1(idx.iter().map(|&i| sc.values[i]).collect(), &self.device);
-                let c_in = tensor2(gather(&c_obs, dc, idx), m, dc, &self.device);
-                let v = critic.value(c_in);
-                let vl = value_loss(v, old_v, ret, clip_v);
-                let mut mb_stats = [0.0f64; 7];
-                let loss = if hyper.train_actor {
-                    let a_in = tensor2(gather(&a_obs, da, idx), m, da, &self.device);
-                    let acts = tensor2(gather(&batch.actions, na, idx), m, na, &self.device);
-                    let old_lp = tensor1(idx.iter().map(|&i| batch.logp[i]).collect(), &self.device);
-                    let log_std = actor.log_std();
-                    let lp = gaussian::log_prob(actor.mean(a_in), log_std.clone(), acts);
-                    let pl = policy_loss(lp, old_lp, tensor1(adv, &self.device), hyper.clip);
-                    let ent = gaussian::entropy(log_std);
-                    mb_stats[0] = pl.loss.clone().into_scalar::<f32>() as f64;
-                    mb_stats[2] = ent.clone().into_scalar::<f32>() as f64;
-                    mb_stats[3] = pl.approx_kl.into_scalar::<f32>() as f64;
-                    mb_stats[4] = pl.clip_frac.into_scalar::<f32>() as f64;
-                    pl.loss - ent.mul_scalar(hyper.ent_coef) + vl.clone().mul_scalar(self.config.vf_coef)
-                } else {
-                    vl.clone().mul_scalar(self.config.vf_coef)
+                let mb = Minibatch {
+                    rows: idx.len(),
+                    a_obs: if hyper.train_actor { gather(&a_obs, da, idx) } else { Vec::new() },
+                    c_obs: gather(&c_obs, dc, idx),
+                    actions: if hyper.train_actor { gather(&batch.actions, na, idx) } else { Vec::new() },
+                    old_logp: idx.iter().map(|&i| batch.logp[i]).collect(),
+                    adv,
+                    ret: idx.iter().map(|&i| sc.ret[i]).collect(),
+                    old_v: idx.iter().map(|&i| sc.values[i]).collect(),
                 };
-                mb_stats[1] = vl.into_scalar::<f32>() as f64;
-                let mut grads = loss.backward();
-                let mut gc = GradientsParams::from_module(&mut grads, &critic);
+                let g = minibatch_grads(&actor, &critic, &mb, &spec, self.config.threads, &self.device);
+                let mut mb_stats = [0.0f64; 7];
+                mb_stats[..5].copy_from_slice(&g.stats);
+                let mut gc = g.critic;
                 mb_stats[6] = clip_global_norm(&critic, &mut gc, self.config.max_grad_norm) as f64;
                 critic = self.opt_critic.step(hyper.lr_critic, critic, gc);
-                if hyper.train_actor {
-                    let mut ga = GradientsParams::from_module(&mut grads, &actor);
+                if let Some(mut ga) = g.actor {
                     mb_stats[5] = clip_global_norm(&actor, &mut ga, self.config.max_grad_norm) as f64;
                     actor = self.opt_actor.step(hyper.lr_actor, actor, ga);
                 }

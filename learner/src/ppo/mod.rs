@@ -4,6 +4,7 @@ pub mod config;
 pub mod grad;
 pub mod learner;
 pub mod loss;
+mod minibatch;
 
 pub use config::{PpoConfig, PpoHyper};
 pub use learner::{PpoLearner, UpdateStats};

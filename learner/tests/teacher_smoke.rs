@@ -1,0 +1,158 @@
+//! Smoke-scale runs of the teacher entry point on the real simulator (seconds), checkpoint
+//! round-trips and resume.
+
+use std::path::PathBuf;
+
+use learner::teacher::{TeacherConfig, TrainOptions, train};
+use learner::{ActorInput, PpoLearner, RolloutBatch, RolloutSource, VecEnvSource};
+use policy::burn::tensor::Device;
+use sim::{EvalConfig, VecEnv};
+
+fn tmp(name: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("bootfly-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+fn tiny() -> TeacherConfig {
+    let mut cfg = TeacherConfig {
+        num_envs: 8,
+        rollout_steps: 16,
+        total_steps: 8 * 16 * 4,
+        checkpoint_every: 2,
+        eval: EvalConfig { trials: 4, max_steps: 120, ..EvalConfig::default() },
+        ..TeacherConfig::default()
+    };
+    cfg.ppo.epochs = 2;
+    cfg.ppo.minibatches = 2;
+    cfg
+}
+
+#[test]
+fn smoke_run_writes_a_complete_run_directory_and_resumes() {
+    let dir = tmp("teacher-smoke");
+    let cfg = tiny();
+    let mut seen = Vec::new();
+    let mut cb = |r: &learner::teacher::IterationReport| seen.push((r.iteration, r.env_steps));
+    let out = train(
+        &cfg,
+        TrainOptions {
+            out_dir: Some(&dir),
+            resume: None,
+            device: Device::flex(),
+            on_iteration: Some(&mut cb),
+        },
+    )
+    .unwrap();
+    // One warm-up rollout for the normaliser, then 3 updates reach the budget of 4 batches.
+    assert_eq!(out.env_steps, cfg.total_steps);
+    assert_eq!(out.iterations, 3);
+    assert_eq!(seen.len(), 3);
+    assert_eq!(out.learner.version(), 3);
+    for f in ["config.toml", "metrics.jsonl", "policy.bin", "eval.json"] {
+        assert!(dir.join(f).is_file(), "{f} missing");
+    }
+    for f in [
+        "policy.bin",
+        "critic.bin",
+        "critic_norm.bin",
+        "optim_actor.bpk",
+        "optim_critic.bpk",
+        "learner.json",
+        "train.json",
+    ] {
+        assert!(dir.join("checkpoint").join(f).is_file(), "checkpoint/{f} missing");
+    }
+    let lines = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
+    assert_eq!(lines.lines().count(), 3);
+    let eval = out.final_eval.expect("final eval");
+    assert_eq!(eval.trials, 4);
+    // The saved config is the resolved one and parses back.
+    let back: TeacherConfig =
+        toml::from_str(&std::fs::read_to_string(dir.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(back, cfg);
+
+    // Resume with a larger budget: counters continue, nothing restarts.
+    let more = TeacherConfig { total_steps: cfg.total_steps + 2 * 8 * 16, ..cfg.clone() };
+    let resumed = train(
+        &more,
+        TrainOptions {
+            out_dir: Some(&dir),
+            resume: Some(&dir.join("checkpoint")),
+            device: Device::flex(),
+            on_iteration: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(resumed.iterations, 5);
+    assert_eq!(resumed.learner.version(), 5);
+    assert_eq!(resumed.env_steps, more.total_steps);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Save → load must give a learner that trains identically to the original.
+#[test]
+fn checkpoint_round_trip_continues_identically() {
+    let device = Device::flex();
+    let cfg = tiny();
+    let venv = VecEnv::new(&cfg.env, cfg.num_envs, 5).unwrap();
+    let mut src = VecEnvSource::new(venv, cfg.rollout_steps, ActorInput::Teacher, 5).unwrap();
+    let spec = src.spec();
+    let mut batch =
+        RolloutBatch::with_capacity(spec.t_len, spec.n_envs, spec.actor_obs_dim, spec.critic_obs_dim, 4);
+    let mut a =
+        PpoLearner::new(cfg.ppo.clone(), cfg.actor.clone(), cfg.critic.clone(), cfg.num_envs, 5, &device)
+            .unwrap();
+    for _ in 0..2 {
+        src.set_policy(&a.policy().unwrap(), a.version()).unwrap();
+        src.next_rollout(&mut batch).unwrap();
+        a.update(&batch).unwrap();
+    }
+    let dir = tmp("ckpt-roundtrip");
+    a.save(&dir).unwrap();
+    let mut b = PpoLearner::load(&dir, &device).unwrap();
+    assert_eq!(b.version(), a.version());
+    assert_eq!(b.hyper, a.hyper);
+    src.set_policy(&a.policy().unwrap(), a.version()).unwrap();
+    src.next_rollout(&mut batch).unwrap();
+    let sa = a.update(&batch).unwrap();
+    let sb = b.update(&batch).unwrap();
+    assert_eq!(sa, sb, "same state → same update");
+    let obs = batch.actor_obs[..spec.actor_obs_dim * 4].to_vec();
+    let (mut x, mut y) = (vec![0.0; 16], vec![0.0; 16]);
+    a.policy().unwrap().mean_actions(&obs, 4, &mut x).unwrap();
+    b.policy().unwrap().mean_actions(&obs, 4, &mut y).unwrap();
+    assert_eq!(x, y);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_batches_are_rejected_before_training() {
+    let device = Device::flex();
+    let cfg = tiny();
+    let mut l =
+        PpoLearner::new(cfg.ppo.clone(), cfg.actor.clone(), cfg.critic.clone(), 2, 1, &device).unwrap();
+    let mut b = RolloutBatch::with_capacity(1, 2, 34, 34, 4);
+    b.t_len = 1;
+    b.n_envs = 2;
+    b.actor_obs = vec![0.0; 68];
+    b.critic_obs = vec![0.0; 68];
+    b.actions = vec![0.0; 8];
+    b.logp = vec![0.0; 2];
+    b.rewards = vec![0.0; 2];
+    b.terminated = vec![false; 2];
+    b.truncated = vec![false; 2];
+    b.last_critic_obs = vec![0.0; 68];
+    assert!(l.update(&b).is_ok());
+    let mut nan = b.clone();
+    nan.rewards[1] = f32::NAN;
+    assert!(l.update(&nan).is_err());
+    let mut short = b.clone();
+    short.actions.pop();
+    assert!(l.update(&short).is_err());
+    let mut stray = b.clone();
+    stray.final_index.push(0);
+    stray.final_critic_obs = vec![0.0; 34];
+    assert!(l.update(&stray).is_err(), "final obs for a step that was not truncated");
+    assert_eq!(l.version(), 1, "rejected batches do not advance the version");
+}
