@@ -243,7 +243,7 @@ impl Trainer {
                 self.state.warmed = true;
             }
             let every = self.svc.checkpoint_every.max(1);
-            if self.state.iterations % every == 0 || self.state.accepted >= budget {
+            if self.state.iterations.is_multiple_of(every) || self.state.accepted >= budget {
                 save(&self.dir, &self.learner, &self.state)?;
             }
             self.report(started.elapsed().as_secs_f64(), false);
