@@ -43,8 +43,13 @@ pub fn render(s: &RunStatus) -> String {
         );
     }
     if let Some(i) = &s.ingest {
-        let rejected: u64 = i.rejections.iter().map(|r| r.batches).sum();
-        out += &format!("  ingest: {} batches accepted, {rejected} dropped/rejected\n", i.accepted_batches);
+        let reasons: Vec<String> =
+            i.rejections.iter().map(|r| format!("{:?} {}", r.reason(), r.batches)).collect();
+        out += &format!(
+            "  ingest: {} batches accepted; not trained on: [{}]\n",
+            i.accepted_batches,
+            reasons.join(", ")
+        );
     }
     for a in &s.actors {
         out += &format!(
