@@ -31,6 +31,9 @@ pub enum Command {
     Status(crate::commands::status::StatusArgs),
     /// Start the coordinator, the learner and N actor processes on loopback and train.
     Train(crate::commands::train::TrainArgs),
+    /// Teacher → imitation (BC / DAgger) → RL (ours, PIRLNav, vanilla, scratch) in one process,
+    /// into a run directory with metrics, checkpoints, an evaluation table and SVG curves.
+    Pipeline(crate::commands::pipeline::PipelineArgs),
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]

@@ -5,6 +5,7 @@ pub mod coordinator;
 mod env_setup;
 mod eval;
 pub mod learner;
+pub mod pipeline;
 mod render;
 mod service_setup;
 pub mod status;
@@ -21,5 +22,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Coordinator(a) => coordinator::run(a),
         Command::Status(a) => status::run(a),
         Command::Train(a) => train::run(a),
+        Command::Pipeline(a) => pipeline::run(a),
     }
 }

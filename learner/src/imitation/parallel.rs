@@ -4,6 +4,12 @@
 //!
 //! burn's CPU backend runs each op on one core at these sizes, so this is how a minibatch uses
 //! both cores. The shard count is fixed per run, so results are deterministic for a setting.
+//!
+//! Each shard must build its graph on its **own copy** of the parameters ([`shard_copy`]: same
+//! `ParamId`s, fresh autodiff leaves). burn 0.22 merges the graphs of ops that share leaf
+//! tensors, and it takes the graph locator's lock and then a graph's lock while merging, but a
+//! graph's lock and then the locator's lock in `backward` — one shard merging into the graph
+//! another shard is running backward on deadlocks (observed: a PPO update hung with zero CPU).
 
 use std::ops::Range;
 
@@ -34,6 +40,12 @@ impl ModuleVisitor for WeightedSum<'_> {
             self.parts[0].register(param.id, a);
         }
     }
+}
+
+/// `module` with the same parameter ids and values but fresh autodiff leaves, so that a shard's
+/// graph is its own (see the module docs). `device` is the autodiff device.
+pub(crate) fn shard_copy<M: Module>(module: &M, device: &burn::tensor::Device) -> M {
+    module.clone().valid().to_device(device).train()
 }
 
 /// Gradients and mean loss over `rows` rows, with `shard(range)` computing one shard's gradients

@@ -13,7 +13,7 @@ use sim::Rng;
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::imitation::dataset::FrameDataset;
-use crate::imitation::parallel::sharded_grads;
+use crate::imitation::parallel::{shard_copy, sharded_grads};
 use crate::ppo::grad::clip_global_norm;
 
 /// Rows per batch when the normaliser absorbs windows (bounds the temporary buffer).
@@ -138,7 +138,15 @@ impl StudentTrainer {
             windows
         };
         let (actor, device) = (&self.actor, &self.device);
+        let sharded = self.threads > 1 && rows > 1;
         let (mut grads, loss) = sharded_grads(actor, rows, self.threads, |r| {
+            let local;
+            let actor = if sharded {
+                local = shard_copy(actor, device);
+                &local
+            } else {
+                actor
+            };
             let m = r.len();
             let xs =
                 Tensor::<2>::from_data(TensorData::new(x[r.start * d..r.end * d].to_vec(), [m, d]), device);

@@ -1,0 +1,293 @@
+//! The pipeline's configuration: method, observation mode, H, the three phases and the final
+//! evaluation, with the `quick` and `paper` presets. Derived quantities live here, in one place.
+
+use std::path::PathBuf;
+
+use policy::{ActorConfig, NetConfig};
+use serde::{Deserialize, Serialize};
+use sim::{EnvConfig, EvalConfig, TEACHER_OBS_DIM};
+
+use crate::error::LearnerError;
+use crate::finetune::{FinetuneConfig, RlMethod};
+use crate::imitation::{IlMethod, ImitationConfig};
+use crate::ppo::PpoConfig;
+use crate::teacher::TeacherConfig;
+
+/// The methods of the paper's Table 1 (plus vanilla fine-tuning).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Behaviour cloning only.
+    Bc,
+    /// DAgger only.
+    Dagger,
+    /// BC, then PIRLNav fine-tuning.
+    Pirlnav,
+    /// DAgger, then plain PPO.
+    Vanilla,
+    /// PPO on a fresh student for the IL + RL budget.
+    Scratch,
+    /// DAgger, then Algorithm 1.
+    #[default]
+    Ours,
+}
+
+impl Method {
+    pub const ALL: [Method; 6] =
+        [Method::Bc, Method::Dagger, Method::Pirlnav, Method::Vanilla, Method::Scratch, Method::Ours];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Bc => "bc",
+            Method::Dagger => "dagger",
+            Method::Pirlnav => "pirlnav",
+            Method::Vanilla => "vanilla",
+            Method::Scratch => "scratch",
+            Method::Ours => "ours",
+        }
+    }
+
+    pub fn il(self) -> Option<IlMethod> {
+        match self {
+            Method::Bc | Method::Pirlnav => Some(IlMethod::Bc),
+            Method::Dagger | Method::Vanilla | Method::Ours => Some(IlMethod::Dagger),
+            Method::Scratch => None,
+        }
+    }
+
+    pub fn rl(self) -> Option<RlMethod> {
+        match self {
+            Method::Bc | Method::Dagger => None,
+            Method::Pirlnav => Some(RlMethod::Pirlnav),
+            Method::Vanilla => Some(RlMethod::Vanilla),
+            Method::Scratch => Some(RlMethod::Scratch),
+            Method::Ours => Some(RlMethod::Ours),
+        }
+    }
+
+    /// A teacher is needed exactly when there is an imitation phase.
+    pub fn needs_teacher(self) -> bool {
+        self.il().is_some()
+    }
+}
+
+/// What the student sees.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ObsMode {
+    /// H frames of 16 projected gate corners (32 floats).
+    #[default]
+    Corners,
+    /// H frames of image embeddings (not wired into the pipeline yet).
+    Pixels,
+}
+
+/// Phase I: load a teacher or train one.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeacherPhase {
+    /// A trained teacher (`policy.bin` of `bootfly train teacher` or another run); skips training.
+    pub path: Option<PathBuf>,
+    /// Training settings; its `env` and `seed` are replaced by the pipeline's.
+    pub train: TeacherConfig,
+}
+
+/// One pipeline run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PipelineConfig {
+    pub method: Method,
+    pub obs: ObsMode,
+    /// H, the student's history length.
+    pub history: usize,
+    pub seed: u64,
+    /// The environment of every phase (`track` names it; `student_obs` and `history` are set per
+    /// phase from `obs` and `history`).
+    pub env: EnvConfig,
+    pub teacher: TeacherPhase,
+    /// The student's architecture (its TCN history must be `history`).
+    pub student: ActorConfig,
+    pub il: ImitationConfig,
+    pub rl: FinetuneConfig,
+    /// The final evaluation protocol (paper: 100 trials, 10 laps or 3000 steps).
+    pub eval: EvalConfig,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self::paper(Method::Ours, "splits")
+    }
+}
+
+fn set_student_history(student: &mut ActorConfig, h: usize) {
+    if let NetConfig::Tcn { tcn, .. } = &mut student.net {
+        tcn.history = h;
+    }
+}
+
+impl PipelineConfig {
+    /// The paper's budgets: 5M IL + 5M RL samples (RL from scratch gets all 10M), H = 32,
+    /// evaluation with 100 trials of 10 laps / 3000 steps. Teacher: phase I's defaults.
+    pub fn paper(method: Method, track: &str) -> Self {
+        let env = EnvConfig { track: track.to_string(), ..EnvConfig::default() };
+        let mut cfg = Self {
+            method,
+            obs: ObsMode::Corners,
+            history: 32,
+            seed: 1,
+            env,
+            teacher: TeacherPhase::default(),
+            student: ActorConfig::student_corners(32),
+            il: ImitationConfig::default(),
+            rl: FinetuneConfig::default(),
+            eval: EvalConfig::default(),
+        };
+        cfg.il.method = method.il().unwrap_or_default();
+        // One gradient thread in PPO: `ppo::minibatch` runs its row shards on one shared set of
+        // autodiff leaves, which burn 0.22 can deadlock on (see `imitation::parallel`); two
+        // threads are safe again once each shard builds its graph on its own parameter copy.
+        cfg.teacher.train.ppo.threads = 1;
+        cfg.rl.ppo.threads = 1;
+        cfg
+    }
+
+    /// Minutes on 2 cores: a short teacher, 200k IL + 200k RL samples, small evaluations. For
+    /// checking the chain end to end, not for the paper's numbers.
+    pub fn quick(method: Method, track: &str) -> Self {
+        let mut cfg = Self::paper(method, track);
+        let t = &mut cfg.teacher.train;
+        t.total_steps = 1_000_000;
+        t.num_envs = 64;
+        t.rollout_steps = 128;
+        t.checkpoint_every = 20;
+        t.eval = EvalConfig { trials: 0, ..EvalConfig::default() };
+        cfg.il.total_steps = 200_000;
+        cfg.il.num_envs = 32;
+        cfg.il.rounds = 4;
+        cfg.il.epochs = 2.0;
+        cfg.il.norm_samples = 20_000;
+        cfg.il.eval = EvalConfig { trials: 8, max_steps: 600, ..EvalConfig::default() };
+        cfg.rl.total_steps = 200_000;
+        cfg.rl.num_envs = 32;
+        cfg.rl.rollout_steps = 128;
+        cfg.rl.ppo = PpoConfig { epochs: 3, minibatches: 4, threads: 1, ..PpoConfig::default() };
+        cfg.rl.adaptive.interval = 5;
+        cfg.rl.eval = EvalConfig { trials: 8, max_steps: 600, ..EvalConfig::default() };
+        cfg.rl.eval_every = 5;
+        cfg.rl.checkpoint_every = 10;
+        cfg.eval = EvalConfig { trials: 20, max_steps: 1500, ..EvalConfig::default() };
+        cfg
+    }
+
+    /// A preset by name (`quick`, `paper`).
+    pub fn preset(name: &str, method: Method, track: &str) -> Result<Self, LearnerError> {
+        match name {
+            "quick" => Ok(Self::quick(method, track)),
+            "paper" => Ok(Self::paper(method, track)),
+            other => Err(LearnerError::Config {
+                key: "preset",
+                reason: format!("unknown preset `{other}` (quick, paper)"),
+            }),
+        }
+    }
+
+    /// Changes H everywhere it appears (the student's TCN and the envs).
+    pub fn set_history(&mut self, h: usize) {
+        self.history = h;
+        set_student_history(&mut self.student, h);
+    }
+
+    /// Makes the derived fields agree with the primary ones: the IL method follows `method`, the
+    /// teacher trains on this env and seed. Called before validation and before writing the
+    /// resolved config.
+    pub fn resolve(&mut self) {
+        if let Some(m) = self.method.il() {
+            self.il.method = m;
+        }
+        self.teacher.train.env = self.env.clone();
+        self.teacher.train.env.student_obs = false;
+        self.teacher.train.seed = self.seed;
+    }
+
+    pub fn validate(&self) -> Result<(), LearnerError> {
+        let bad = |key, reason: String| Err(LearnerError::Config { key, reason });
+        if self.obs == ObsMode::Pixels {
+            return bad("obs", "the pixel student is not wired into the pipeline yet; use `corners`".into());
+        }
+        if self.history == 0 {
+            return bad("history", "must be ≥ 1".into());
+        }
+        self.env.validate().map_err(|e| LearnerError::Config { key: "env", reason: e.to_string() })?;
+        let want = self.history * self.env.corner_dim();
+        if self.student.obs_dim() != want {
+            return bad(
+                "student",
+                format!("the student takes {} inputs, H × corner frame is {want}", self.student.obs_dim()),
+            );
+        }
+        self.student.validate()?;
+        if self.method.needs_teacher() && self.teacher.path.is_none() {
+            self.teacher.train.validate()?;
+            if self.teacher.train.actor.obs_dim() != TEACHER_OBS_DIM {
+                return bad("teacher.train.actor", "the teacher sees the privileged state".into());
+            }
+        }
+        if self.method.il().is_some() {
+            self.il.validate()?;
+        }
+        if self.method.rl().is_some() {
+            self.rl.validate()?;
+        }
+        if self.eval.trials == 0 {
+            return bad("eval.trials", "the final evaluation needs ≥ 1 trial".into());
+        }
+        Ok(())
+    }
+
+    /// The student's environment (corner history of length H).
+    pub fn student_env(&self) -> EnvConfig {
+        EnvConfig { student_obs: true, history: self.history, ..self.env.clone() }
+    }
+
+    /// The RL phase's settings: RL from scratch trains on the whole IL + RL budget.
+    pub fn rl_phase(&self) -> FinetuneConfig {
+        let mut rl = self.rl.clone();
+        if self.method == Method::Scratch {
+            rl.total_steps += self.il.total_steps;
+        }
+        rl
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn methods_map_to_phases_and_presets_validate() {
+        assert_eq!(Method::Pirlnav.il(), Some(IlMethod::Bc));
+        assert_eq!(Method::Ours.il(), Some(IlMethod::Dagger));
+        assert_eq!(Method::Dagger.rl(), None);
+        assert!(!Method::Scratch.needs_teacher());
+        for m in Method::ALL {
+            for preset in ["quick", "paper"] {
+                let mut c = PipelineConfig::preset(preset, m, "splits").unwrap();
+                c.resolve();
+                c.validate().unwrap_or_else(|e| panic!("{preset}/{m:?}: {e}"));
+                let text = toml::to_string_pretty(&c).unwrap();
+                let back: PipelineConfig = toml::from_str(&text).unwrap();
+                assert_eq!(back, c, "{preset}/{m:?} round-trips through TOML");
+            }
+        }
+        let mut c = PipelineConfig::quick(Method::Scratch, "splits");
+        assert_eq!(c.rl_phase().total_steps, c.il.total_steps + c.rl.total_steps);
+        c.set_history(8);
+        assert!(c.validate().is_ok());
+        c.history = 16;
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "student", .. })));
+        c.set_history(16);
+        c.obs = ObsMode::Pixels;
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "obs", .. })));
+        assert!(PipelineConfig::preset("huge", Method::Ours, "splits").is_err());
+    }
+}

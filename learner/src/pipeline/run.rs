@@ -1,0 +1,340 @@
+//! Running a pipeline: teacher (train or load) → imitation (BC / DAgger) → RL (method) → final
+//! evaluation, table and plots, in one run directory. A run resumes phase by phase: finished
+//! phases are loaded from their outputs, an interrupted one continues from its checkpoint.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use policy::Policy;
+use policy::burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+use sim::{TEACHER_OBS_DIM, Track};
+
+use crate::error::LearnerError;
+use crate::eval::evaluate_policy;
+use crate::finetune::{self, RlSetup, run_finetune};
+use crate::imitation::{self, IlSetup, run_imitation};
+use crate::metrics::{MetricsLine, MetricsSink, read_metrics, remove_phase, truncate_phase};
+use crate::pipeline::config::PipelineConfig;
+use crate::pipeline::report::{EvalRow, EvalTable, write_plots};
+use crate::teacher::{IterationReport, TrainOptions, train};
+use crate::vec_source::ActorInput;
+
+/// Where to stop early (after that phase's checkpoint) — interruption tests, time slicing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stop {
+    AfterIlRounds(usize),
+    AfterRlIterations(u64),
+}
+
+/// How to run (not part of the experiment's definition).
+pub struct RunOptions<'a> {
+    /// Plain device; training uses `.autodiff()` on it.
+    pub device: Device,
+    /// Continue the run in the directory instead of refusing to touch it.
+    pub resume: bool,
+    /// Every metrics line, as it is written (progress output).
+    pub on_metrics: Option<&'a mut dyn FnMut(&MetricsLine)>,
+    pub stop: Option<Stop>,
+}
+
+/// Env steps and wall time of each phase (`summary.json`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub method: String,
+    pub track: String,
+    pub teacher_steps: u64,
+    pub teacher_wall_s: f64,
+    pub il_steps: u64,
+    pub il_wall_s: f64,
+    pub rl_steps: u64,
+    pub rl_wall_s: f64,
+    pub eval_wall_s: f64,
+    /// Wall time of this invocation (a resumed run counts only what it ran).
+    pub wall_s: f64,
+}
+
+pub struct PipelineOutcome {
+    /// False when stopped early by [`RunOptions::stop`].
+    pub finished: bool,
+    pub student: Option<Policy>,
+    pub table: Option<EvalTable>,
+    pub summary: RunSummary,
+}
+
+fn cfg_err(e: impl ToString) -> LearnerError {
+    LearnerError::Config { key: "config", reason: e.to_string() }
+}
+
+fn read(path: &Path) -> Result<Vec<u8>, LearnerError> {
+    fs::read(path).map_err(|e| LearnerError::io(path, e))
+}
+
+fn write(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> {
+    fs::write(path, bytes).map_err(|e| LearnerError::io(path, e))
+}
+
+/// Creates the run directory (or checks the one being resumed) and writes `config.toml`.
+fn prepare_dir(cfg: &PipelineConfig, dir: &Path, resume: bool) -> Result<(), LearnerError> {
+    let cfg_path = dir.join("config.toml");
+    if cfg_path.is_file() {
+        if !resume {
+            return Err(LearnerError::Config {
+                key: "out",
+                reason: format!(
+                    "{} already holds a run; resume it or choose another directory",
+                    dir.display()
+                ),
+            });
+        }
+        let text = String::from_utf8_lossy(&read(&cfg_path)?).into_owned();
+        let saved: PipelineConfig = toml::from_str(&text).map_err(cfg_err)?;
+        if &saved != cfg {
+            return Err(LearnerError::Config {
+                key: "config",
+                reason: format!("differs from the one of the run being resumed ({})", cfg_path.display()),
+            });
+        }
+        return Ok(());
+    }
+    fs::create_dir_all(dir).map_err(|e| LearnerError::io(dir, e))?;
+    write(&cfg_path, toml::to_string_pretty(cfg).map_err(cfg_err)?.as_bytes())
+}
+
+/// Teacher metrics lines after the teacher's checkpoint are written again on resume.
+fn rewind_teacher_metrics(teacher_dir: &Path, metrics: &Path) -> Result<(), LearnerError> {
+    let state = teacher_dir.join("checkpoint").join("train.json");
+    if !state.is_file() {
+        return remove_phase(metrics, "teacher");
+    }
+    let v: serde_json::Value = serde_json::from_slice(&read(&state)?).map_err(cfg_err)?;
+    truncate_phase(metrics, "teacher", v.get("iteration").and_then(|i| i.as_u64()).unwrap_or(0))
+}
+
+fn teacher_line(r: &IterationReport) -> MetricsLine {
+    let mut l = MetricsLine::new("teacher", r.iteration, r.env_steps);
+    let (e, u) = (&r.episodes, &r.update);
+    if e.episodes > 0 {
+        l.set("charts/episodic_return", e.mean_return)
+            .set("charts/episodic_length", e.mean_length)
+            .set("charts/gates_passed", e.mean_gates)
+            .set("charts/crash_rate", e.crash_rate);
+    }
+    l.set("charts/lr_actor", r.lr_actor)
+        .set("charts/lr_critic", r.lr_critic)
+        .set("losses/policy_loss", u.policy_loss as f64)
+        .set("losses/value_loss", u.value_loss as f64)
+        .set("losses/approx_kl", u.approx_kl as f64)
+        .set("losses/explained_variance", u.explained_variance as f64)
+        .set("charts/action_std", u.action_std as f64)
+        .set("perf/SPS", r.sps);
+    if let Some(ev) = &r.eval {
+        crate::imitation::run::eval_metrics(&mut l, ev);
+    }
+    l
+}
+
+/// Phase I: the configured teacher, a finished one in the run directory, or a fresh training.
+fn teacher_phase(
+    cfg: &PipelineConfig,
+    dir: &Path,
+    opts: &RunOptions<'_>,
+    metrics: &mut MetricsSink<'_>,
+    summary: &mut RunSummary,
+) -> Result<Policy, LearnerError> {
+    let from_file = |p: &Path| -> Result<Policy, LearnerError> {
+        let policy = Policy::from_bytes(&read(p)?, &opts.device)?;
+        if policy.obs_dim() != TEACHER_OBS_DIM {
+            return Err(LearnerError::Config {
+                key: "teacher.path",
+                reason: format!(
+                    "{} takes {} inputs, not the {TEACHER_OBS_DIM}-d privileged state",
+                    p.display(),
+                    policy.obs_dim()
+                ),
+            });
+        }
+        Ok(policy)
+    };
+    if let Some(p) = &cfg.teacher.path {
+        return from_file(p);
+    }
+    let tdir = dir.join("teacher");
+    if tdir.join("policy.bin").is_file() {
+        return from_file(&tdir.join("policy.bin"));
+    }
+    let ckpt = tdir.join("checkpoint");
+    let resume = (opts.resume && ckpt.join("train.json").is_file()).then_some(ckpt.as_path());
+    let mut failed: Option<LearnerError> = None;
+    let mut cb = |r: &IterationReport| {
+        if failed.is_none()
+            && let Err(e) = metrics.write(&teacher_line(r))
+        {
+            failed = Some(e);
+        }
+    };
+    let out = train(
+        &cfg.teacher.train,
+        TrainOptions {
+            out_dir: Some(&tdir),
+            resume,
+            device: opts.device.clone(),
+            on_iteration: Some(&mut cb),
+        },
+    )?;
+    if let Some(e) = failed {
+        return Err(e);
+    }
+    summary.teacher_steps = out.env_steps;
+    summary.teacher_wall_s = out.wall_s;
+    Ok(out.policy)
+}
+
+/// Runs the pipeline of `cfg` (resolved and validated here) on `track` into `dir`.
+pub fn run_pipeline(
+    cfg: &PipelineConfig,
+    track: &Track,
+    dir: &Path,
+    mut opts: RunOptions<'_>,
+) -> Result<PipelineOutcome, LearnerError> {
+    let mut cfg = cfg.clone();
+    cfg.resolve();
+    cfg.validate()?;
+    let started = Instant::now();
+    prepare_dir(&cfg, dir, opts.resume)?;
+    let metrics_path = dir.join("metrics.jsonl");
+    let (il_dir, rl_dir): (PathBuf, PathBuf) = (dir.join("il"), dir.join("rl"));
+    if opts.resume {
+        // Lines written after a phase's checkpoint are written again by the resumed phase.
+        if cfg.method.needs_teacher()
+            && cfg.teacher.path.is_none()
+            && !dir.join("teacher/policy.bin").is_file()
+        {
+            rewind_teacher_metrics(&dir.join("teacher"), &metrics_path)?;
+        }
+        if !il_dir.join("student.bin").is_file() {
+            imitation::rewind_metrics(&il_dir, &metrics_path)?;
+        }
+        if !rl_dir.join("policy.bin").is_file() {
+            finetune::rewind_metrics(&rl_dir, &metrics_path)?;
+        }
+    }
+    let mut metrics = MetricsSink::new(Some(&metrics_path), opts.on_metrics.take())?;
+    let mut summary =
+        RunSummary { method: cfg.method.name().into(), track: track.name.clone(), ..RunSummary::default() };
+    let student_env = cfg.student_env();
+    let unfinished =
+        |summary: RunSummary| PipelineOutcome { finished: false, student: None, table: None, summary };
+
+    let teacher = if cfg.method.needs_teacher() {
+        Some(teacher_phase(&cfg, dir, &opts, &mut metrics, &mut summary)?)
+    } else {
+        None
+    };
+
+    // A teacher exists exactly when the method has an imitation phase.
+    let il_student = match &teacher {
+        Some(_) if il_dir.join("student.bin").is_file() => {
+            Some(Policy::from_bytes(&read(&il_dir.join("student.bin"))?, &opts.device)?)
+        }
+        Some(teacher_policy) => {
+            let out = run_imitation(
+                &IlSetup {
+                    cfg: &cfg.il,
+                    student: &cfg.student,
+                    env: &student_env,
+                    track,
+                    teacher: teacher_policy,
+                    seed: cfg.seed,
+                    device: opts.device.clone(),
+                    dir: Some(&il_dir),
+                    resume: opts.resume,
+                    stop_after_rounds: match opts.stop {
+                        Some(Stop::AfterIlRounds(k)) => Some(k),
+                        _ => None,
+                    },
+                },
+                &mut metrics,
+            )?;
+            summary.il_steps = out.env_steps;
+            summary.il_wall_s = out.wall_s;
+            if !out.finished {
+                return Ok(unfinished(summary));
+            }
+            Some(out.policy)
+        }
+        None => None,
+    };
+
+    let final_student = match cfg.method.rl() {
+        Some(_) if rl_dir.join("policy.bin").is_file() => {
+            Policy::from_bytes(&read(&rl_dir.join("policy.bin"))?, &opts.device)?
+        }
+        Some(method) => {
+            let rl = cfg.rl_phase();
+            let out = run_finetune(
+                &RlSetup {
+                    cfg: &rl,
+                    method,
+                    env: &student_env,
+                    track,
+                    init: il_student.as_ref(),
+                    student: &cfg.student,
+                    seed: cfg.seed,
+                    device: opts.device.clone(),
+                    dir: Some(&rl_dir),
+                    resume: opts.resume,
+                    stop_after_iterations: match opts.stop {
+                        Some(Stop::AfterRlIterations(k)) => Some(k),
+                        _ => None,
+                    },
+                },
+                &mut metrics,
+            )?;
+            summary.rl_steps = out.env_steps;
+            summary.rl_wall_s = out.wall_s;
+            if !out.finished {
+                return Ok(unfinished(summary));
+            }
+            out.policy
+        }
+        None => il_student.clone().expect("a method without RL has an imitation phase"),
+    };
+    write(&dir.join("student.bin"), &final_student.to_bytes()?)?;
+
+    // Final evaluation with the paper's protocol: the teacher for reference, the imitation
+    // student a fine-tuning method started from, and the final student.
+    let t_eval = Instant::now();
+    let mut rows = Vec::new();
+    if let Some(t) = &teacher {
+        let r = evaluate_policy(t, ActorInput::Teacher, &cfg.env, track.clone(), &cfg.eval)?;
+        rows.push(EvalRow::new("teacher", &r));
+    }
+    if let (Some(s), Some(il), Some(_)) = (&il_student, cfg.method.il(), cfg.method.rl()) {
+        let name = match il {
+            imitation::IlMethod::Bc => "bc (init)",
+            imitation::IlMethod::Dagger => "dagger (init)",
+        };
+        let r = evaluate_policy(s, ActorInput::StudentCorners, &student_env, track.clone(), &cfg.eval)?;
+        rows.push(EvalRow::new(name, &r));
+    }
+    let r =
+        evaluate_policy(&final_student, ActorInput::StudentCorners, &student_env, track.clone(), &cfg.eval)?;
+    rows.push(EvalRow::new(cfg.method.name(), &r));
+    summary.eval_wall_s = t_eval.elapsed().as_secs_f64();
+    let table = EvalTable {
+        track: track.name.clone(),
+        method: cfg.method.name().into(),
+        history: cfg.history,
+        seed: cfg.seed,
+        protocol: cfg.eval,
+        rows,
+    };
+    table.write(dir)?;
+    write_plots(dir, &read_metrics(&metrics_path)?)?;
+    summary.wall_s = started.elapsed().as_secs_f64();
+    let json = serde_json::to_vec_pretty(&summary).map_err(cfg_err)?;
+    write(&dir.join("summary.json"), &json)?;
+    Ok(PipelineOutcome { finished: true, student: Some(final_student), table: Some(table), summary })
+}

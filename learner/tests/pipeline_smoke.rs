@@ -1,0 +1,199 @@
+//! The pipeline end to end with tiny budgets (seconds): a complete run directory for every method
+//! of Table 1, same seed → identical metrics, and interrupted-then-resumed runs (in Phase II and
+//! Phase III) that match uninterrupted ones line for line.
+
+use std::path::{Path, PathBuf};
+
+use learner::metrics::{MetricsLine, read_metrics};
+use learner::pipeline::{Method, PipelineConfig, RunOptions, Stop, run_pipeline};
+use policy::burn::tensor::Device;
+use policy::{ActorConfig, NetConfig};
+use sim::{EvalConfig, Track};
+
+fn tmp(name: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("bootfly-pipe-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+/// A student small enough to train in milliseconds, H = 4.
+fn tiny_student(h: usize) -> ActorConfig {
+    let mut s = ActorConfig::student_corners(h);
+    if let NetConfig::Tcn { tcn, hidden, .. } = &mut s.net {
+        tcn.channels = 8;
+        tcn.embed = 16;
+        *hidden = vec![32, 32];
+    }
+    s
+}
+
+fn tiny(method: Method) -> PipelineConfig {
+    let mut c = PipelineConfig::quick(method, "splits");
+    c.set_history(4);
+    c.student = tiny_student(4);
+    c.seed = 3;
+    let t = &mut c.teacher.train;
+    t.num_envs = 8;
+    t.rollout_steps = 16;
+    t.total_steps = 8 * 16 * 3;
+    t.checkpoint_every = 1;
+    t.ppo.epochs = 1;
+    t.ppo.minibatches = 2;
+    c.il.total_steps = 8 * 30;
+    c.il.num_envs = 8;
+    c.il.rounds = 3;
+    c.il.epochs = 2.0;
+    c.il.batch_size = 32;
+    c.il.log_every = 4;
+    c.il.keep_data = false;
+    let small_eval = EvalConfig { trials: 3, max_steps: 60, ..EvalConfig::default() };
+    c.il.eval = small_eval;
+    c.rl.total_steps = 8 * 16 * 7;
+    c.rl.num_envs = 8;
+    c.rl.rollout_steps = 16;
+    c.rl.ppo.epochs = 1;
+    c.rl.ppo.minibatches = 2;
+    c.rl.adaptive.interval = 2;
+    c.rl.eval = small_eval;
+    c.rl.eval_every = 2;
+    c.rl.checkpoint_every = 2;
+    c.eval = EvalConfig { trials: 4, max_steps: 80, ..EvalConfig::default() };
+    c
+}
+
+fn run(
+    cfg: &PipelineConfig,
+    dir: &Path,
+    resume: bool,
+    stop: Option<Stop>,
+) -> learner::pipeline::PipelineOutcome {
+    let track = Track::builtin("splits").unwrap();
+    run_pipeline(cfg, &track, dir, RunOptions { device: Device::flex(), resume, on_metrics: None, stop })
+        .unwrap()
+}
+
+fn deterministic(dir: &Path) -> Vec<MetricsLine> {
+    read_metrics(&dir.join("metrics.jsonl")).unwrap().iter().map(MetricsLine::deterministic).collect()
+}
+
+#[test]
+fn every_method_writes_a_complete_run_directory() {
+    for method in Method::ALL {
+        let dir = tmp(&format!("smoke-{}", method.name()));
+        let out = run(&tiny(method), &dir, false, None);
+        assert!(out.finished);
+        for f in ["config.toml", "metrics.jsonl", "student.bin", "eval.json", "eval.md", "summary.json"] {
+            assert!(dir.join(f).is_file(), "{method:?}: {f} missing");
+        }
+        let table = out.table.unwrap();
+        let names: Vec<&str> = table.rows.iter().map(|r| r.policy.as_str()).collect();
+        let want: &[&str] = match method {
+            Method::Bc => &["teacher", "bc"],
+            Method::Dagger => &["teacher", "dagger"],
+            Method::Pirlnav => &["teacher", "bc (init)", "pirlnav"],
+            Method::Vanilla => &["teacher", "dagger (init)", "vanilla"],
+            Method::Ours => &["teacher", "dagger (init)", "ours"],
+            Method::Scratch => &["scratch"],
+        };
+        assert_eq!(names, want, "{method:?}");
+        assert!(table.rows.iter().all(|r| r.trials == 4));
+        let md = std::fs::read_to_string(dir.join("eval.md")).unwrap();
+        assert!(md.contains("| policy | SR % | MGE [m] | LT [s]"), "{md}");
+        let lines = read_metrics(&dir.join("metrics.jsonl")).unwrap();
+        let phases = |p: &str| lines.iter().filter(|l| l.phase == p).count();
+        assert_eq!(phases("teacher") > 0, method.needs_teacher(), "{method:?}");
+        assert_eq!(phases("il_round"), if method.il().is_some() { 3 } else { 0 }, "{method:?}");
+        if method.rl().is_some() {
+            assert!(dir.join("rl/checkpoint/finetune.json").is_file() && dir.join("rl/policy.bin").is_file());
+            let rl: Vec<&MetricsLine> = lines.iter().filter(|l| l.phase == "rl").collect();
+            assert!(rl.iter().any(|l| l.get("losses/value_loss").is_some()), "{method:?}");
+            assert!(rl.iter().any(|l| l.get("charts/lr_actor").is_some()), "{method:?}");
+        }
+        if method.il().is_some() {
+            assert!(
+                dir.join("il/student.bin").is_file() && !dir.join("il/data").exists(),
+                "data removed at the end"
+            );
+            assert!(dir.join("plots/il_loss.svg").is_file());
+        }
+        assert!(dir.join("plots").read_dir().unwrap().count() > 0);
+        if method == Method::Ours {
+            let rl: Vec<&MetricsLine> = lines.iter().filter(|l| l.phase == "rl").collect();
+            assert_eq!(rl[0].iteration, 0, "the r_init evaluation comes first");
+            assert!(rl[0].get("charts/r_init").is_some() && rl[0].get("eval/mean_return").is_some());
+            // interval 2: updates 1 and 2 keep the actor frozen, 3.. train it
+            let frozen: Vec<f64> = rl[1..].iter().map(|l| l.get("charts/actor_frozen").unwrap()).collect();
+            assert_eq!(&frozen[..3], &[1.0, 1.0, 0.0], "{frozen:?}");
+            assert!(dir.join("plots/rl_alpha.svg").is_file());
+        }
+        // Refuses to overwrite an existing run without resume.
+        let track = Track::builtin("splits").unwrap();
+        let again = run_pipeline(
+            &tiny(method),
+            &track,
+            &dir,
+            RunOptions { device: Device::flex(), resume: false, on_metrics: None, stop: None },
+        );
+        assert!(matches!(again, Err(learner::LearnerError::Config { key: "out", .. })));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[test]
+fn same_seed_same_metrics() {
+    let cfg = tiny(Method::Ours);
+    let (a, b) = (tmp("det-a"), tmp("det-b"));
+    run(&cfg, &a, false, None);
+    run(&cfg, &b, false, None);
+    let (la, lb) = (deterministic(&a), deterministic(&b));
+    assert!(la.len() > 12, "{} lines", la.len());
+    assert_eq!(la, lb);
+    assert_eq!(std::fs::read(a.join("student.bin")).unwrap(), std::fs::read(b.join("student.bin")).unwrap());
+    // A different seed changes the run.
+    let c = tmp("det-c");
+    run(&PipelineConfig { seed: 4, ..cfg }, &c, false, None);
+    assert_ne!(deterministic(&c), la);
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn interrupted_runs_resume_to_the_same_metrics() {
+    let cfg = tiny(Method::Ours);
+    let whole = tmp("resume-whole");
+    run(&cfg, &whole, false, None);
+    let want = deterministic(&whole);
+
+    // Stopped after DAgger round 1, then after RL update 2 (a checkpoint boundary), then finished.
+    let cut = tmp("resume-cut");
+    assert!(!run(&cfg, &cut, false, Some(Stop::AfterIlRounds(1))).finished);
+    assert!(cut.join("il/checkpoint/state.json").is_file() && cut.join("il/data/round-000.bin").is_file());
+    assert!(!run(&cfg, &cut, true, Some(Stop::AfterRlIterations(2))).finished);
+    assert!(cut.join("rl/checkpoint/finetune.json").is_file());
+    // A stale line past the checkpoint (as if the process died after writing it) is dropped.
+    let extra = MetricsLine::new("rl", 99, 0);
+    let mut text = std::fs::read_to_string(cut.join("metrics.jsonl")).unwrap();
+    text += &(serde_json::to_string(&extra).unwrap() + "\n");
+    std::fs::write(cut.join("metrics.jsonl"), text).unwrap();
+    let done = run(&cfg, &cut, true, None);
+    assert!(done.finished);
+    assert_eq!(deterministic(&cut), want);
+    assert_eq!(
+        std::fs::read(cut.join("student.bin")).unwrap(),
+        std::fs::read(whole.join("student.bin")).unwrap()
+    );
+
+    // Resuming with another config is refused.
+    let track = Track::builtin("splits").unwrap();
+    let other = PipelineConfig { seed: 9, ..cfg };
+    let r = run_pipeline(
+        &other,
+        &track,
+        &cut,
+        RunOptions { device: Device::flex(), resume: true, on_metrics: None, stop: None },
+    );
+    assert!(matches!(r, Err(learner::LearnerError::Config { key: "config", .. })));
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&cut);
+}
