@@ -140,6 +140,21 @@ fn every_method_writes_a_complete_run_directory() {
 }
 
 #[test]
+fn the_scripted_pilot_can_be_the_expert() {
+    let mut cfg = tiny(Method::Dagger);
+    cfg.teacher.pilot = Some(sim::ScriptedPilot::default());
+    let dir = tmp("pilot");
+    let out = run(&cfg, &dir, false, None);
+    let rows = out.table.unwrap().rows;
+    assert_eq!(rows[0].policy, "teacher (scripted pilot)");
+    // The pilot does not crash within 80 steps; no Phase I ran.
+    assert_eq!(rows[0].success_rate, 100.0);
+    assert!(!dir.join("teacher").exists());
+    assert_eq!(out.summary.teacher_steps, 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn same_seed_same_metrics() {
     let cfg = tiny(Method::Ours);
     let (a, b) = (tmp("det-a"), tmp("det-b"));

@@ -86,7 +86,8 @@ pub struct PipelineArgs {
     /// teacher training budget, env steps (ignored with --teacher)
     #[arg(long)]
     pub teacher_steps: Option<u64>,
-    /// a trained teacher's policy.bin (skips Phase I)
+    /// a trained teacher's policy.bin, or `scripted` to imitate sim's scripted pilot (either
+    /// skips Phase I)
     #[arg(long)]
     pub teacher: Option<PathBuf>,
     #[arg(long)]
@@ -194,8 +195,16 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
     if let Some(n) = a.teacher_steps {
         cfg.teacher.train.total_steps = n;
     }
-    if let Some(p) = &a.teacher {
-        cfg.teacher.path = Some(p.clone());
+    match &a.teacher {
+        Some(p) if p.as_os_str() == "scripted" => {
+            cfg.teacher.pilot = Some(sim::ScriptedPilot::default());
+            cfg.teacher.path = None;
+        }
+        Some(p) => {
+            cfg.teacher.path = Some(p.clone());
+            cfg.teacher.pilot = None;
+        }
+        None => {}
     }
     if let Some(s) = a.seed {
         cfg.seed = s;

@@ -7,10 +7,11 @@
 //! builds training minibatches.
 
 use policy::Policy;
-use sim::{EnvConfig, EpisodeStats, Rng, Track, VecEnv};
+use sim::{EnvConfig, EpisodeStats, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 
 use crate::error::LearnerError;
 use crate::imitation::dataset::{EpisodeRecorder, FrameDataset};
+use crate::imitation::expert::Expert;
 
 /// What one collection pass did.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -47,11 +48,19 @@ pub struct CollectSpec<'a> {
 /// history; may be `None` only when `beta == 1`). `rng` decides who acts, one draw per env per step.
 pub fn collect(
     spec: &CollectSpec<'_>,
-    teacher: &Policy,
+    teacher: &Expert,
     student: Option<&Policy>,
     rng: &mut Rng,
 ) -> Result<CollectOutput, LearnerError> {
     let env = spec.env;
+    if let Expert::Learned(t) = teacher
+        && t.obs_dim() != TEACHER_OBS_DIM
+    {
+        return Err(LearnerError::Config {
+            key: "teacher",
+            reason: "the expert must take the privileged state".into(),
+        });
+    }
     if !env.student_obs {
         return Err(LearnerError::Config {
             key: "env.student_obs",
@@ -91,7 +100,7 @@ pub fn collect(
     let mut windows = Vec::with_capacity(n * env.student_obs_dim());
     let mut acted = vec![false; n];
     for _ in 0..spec.steps_per_env {
-        teacher.mean_actions(venv.teacher_obs(), n, &mut labels)?;
+        teacher.label(&venv, &mut labels);
         let idx = rec.record(&mut data, venv.corner_frames(), &labels);
         for a in acted.iter_mut() {
             *a = rng.bernoulli(spec.beta);
@@ -156,7 +165,8 @@ mod tests {
             beta,
             record_executed: true,
         };
-        let out = collect(&spec, &teacher, Some(&student), &mut Rng::new(4)).unwrap();
+        let expert = Expert::Learned(teacher.clone());
+        let out = collect(&spec, &expert, Some(&student), &mut Rng::new(4)).unwrap();
         assert_eq!(out.data.len(), n * steps);
         // Binomial(1600, 0.3): σ ≈ 0.0115; 4σ bounds.
         let frac = out.teacher_fraction();
@@ -189,8 +199,24 @@ mod tests {
         assert_eq!(student_differs, n * steps - n_teacher, "the student's own action otherwise");
 
         // β = 1 needs no student and never lets it act.
-        let bc = collect(&CollectSpec { beta: 1.0, ..spec }, &teacher, None, &mut Rng::new(4)).unwrap();
+        let bc = collect(&CollectSpec { beta: 1.0, ..spec }, &expert, None, &mut Rng::new(4)).unwrap();
         assert_eq!(bc.teacher_fraction(), 1.0);
-        assert!(collect(&CollectSpec { beta: 0.5, ..spec }, &teacher, None, &mut Rng::new(4)).is_err());
+        assert!(collect(&CollectSpec { beta: 0.5, ..spec }, &expert, None, &mut Rng::new(4)).is_err());
+        // The scripted pilot labels too; with β = 1 its rollouts are its own flights.
+        let pilot = Expert::Scripted(sim::ScriptedPilot::default());
+        let sp = collect(
+            &CollectSpec { beta: 1.0, record_executed: true, ..spec },
+            &pilot,
+            None,
+            &mut Rng::new(4),
+        )
+        .unwrap();
+        let mut replay = VecEnv::with_track(&env, track.clone(), n, 9).unwrap();
+        let mut want = vec![0.0f32; n * 4];
+        for t in 0..steps {
+            pilot.label(&replay, &mut want);
+            assert_eq!(&sp.data.label(t * n)[..], &want[..4]);
+            replay.step(&sp.executed[t * n * 4..(t + 1) * n * 4]);
+        }
     }
 }

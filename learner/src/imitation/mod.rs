@@ -1,6 +1,7 @@
 //! Phase II — imitation: the corner student learns the teacher's actions.
 //!
 //! - [`dataset`]: frames + labels + episode links; H-frame windows built on demand.
+//! - [`expert`]: the labeller — a Phase I teacher or the scripted pilot.
 //! - [`collect`]: β-mixed rollouts (teacher with probability β per env per step, student
 //!   otherwise), always labelled with the teacher's action.
 //! - [`trainer`]: MSE regression of the student's mean onto the labels (Adam, data-parallel).
@@ -11,6 +12,7 @@
 pub mod collect;
 pub mod config;
 pub mod dataset;
+pub mod expert;
 mod parallel;
 pub mod run;
 pub mod schedule;
@@ -19,6 +21,7 @@ pub mod trainer;
 pub use collect::{CollectOutput, CollectSpec, collect};
 pub use config::{IlMethod, ImitationConfig};
 pub use dataset::{EpisodeRecorder, FrameDataset};
+pub use expert::Expert;
 pub use run::{IlOutcome, IlSetup, rewind_metrics, run_imitation};
 pub use schedule::{BetaSchedule, LinearThenConstant};
 pub use trainer::StudentTrainer;

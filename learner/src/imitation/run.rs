@@ -21,6 +21,7 @@ use crate::eval::evaluate_policy;
 use crate::imitation::collect::{CollectSpec, collect};
 use crate::imitation::config::ImitationConfig;
 use crate::imitation::dataset::FrameDataset;
+use crate::imitation::expert::Expert;
 use crate::imitation::trainer::StudentTrainer;
 use crate::metrics::{MetricsLine, MetricsSink, remove_phase, truncate_phase};
 use crate::vec_source::ActorInput;
@@ -47,7 +48,7 @@ pub struct IlSetup<'a> {
     /// The student's env: `student_obs = true`, `history` = H.
     pub env: &'a EnvConfig,
     pub track: &'a Track,
-    pub teacher: &'a Policy,
+    pub teacher: &'a Expert,
     pub seed: u64,
     /// Plain device (training uses `.autodiff()` on it).
     pub device: Device,

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use policy::{ActorConfig, NetConfig};
 use serde::{Deserialize, Serialize};
-use sim::{EnvConfig, EvalConfig, TEACHER_OBS_DIM};
+use sim::{EnvConfig, EvalConfig, ScriptedPilot, TEACHER_OBS_DIM};
 
 use crate::error::LearnerError;
 use crate::finetune::{FinetuneConfig, RlMethod};
@@ -82,12 +82,15 @@ pub enum ObsMode {
     Pixels,
 }
 
-/// Phase I: load a teacher or train one.
+/// Phase I: load a teacher, train one, or use the scripted pilot as the expert.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TeacherPhase {
     /// A trained teacher (`policy.bin` of `bootfly train teacher` or another run); skips training.
     pub path: Option<PathBuf>,
+    /// Imitate `sim::ScriptedPilot` instead of a learned teacher (no Phase I): slow but safe,
+    /// a stand-in while no teacher races well.
+    pub pilot: Option<ScriptedPilot>,
     /// Training settings; its `env` and `seed` are replaced by the pipeline's.
     pub train: TeacherConfig,
 }
@@ -226,7 +229,10 @@ impl PipelineConfig {
             );
         }
         self.student.validate()?;
-        if self.method.needs_teacher() && self.teacher.path.is_none() {
+        if self.teacher.path.is_some() && self.teacher.pilot.is_some() {
+            return bad("teacher.pilot", "give either a teacher path or the scripted pilot".into());
+        }
+        if self.method.needs_teacher() && self.teacher.path.is_none() && self.teacher.pilot.is_none() {
             self.teacher.train.validate()?;
             if self.teacher.train.actor.obs_dim() != TEACHER_OBS_DIM {
                 return bad("teacher.train.actor", "the teacher sees the privileged state".into());

@@ -9,12 +9,12 @@ use std::time::Instant;
 use policy::Policy;
 use policy::burn::tensor::Device;
 use serde::{Deserialize, Serialize};
-use sim::{TEACHER_OBS_DIM, Track};
+use sim::{EnvConfig, TEACHER_OBS_DIM, Track};
 
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
 use crate::finetune::{self, RlSetup, run_finetune};
-use crate::imitation::{self, IlSetup, run_imitation};
+use crate::imitation::{self, Expert, IlSetup, run_imitation};
 use crate::metrics::{MetricsLine, MetricsSink, read_metrics, remove_phase, truncate_phase};
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::report::{EvalRow, EvalTable, write_plots};
@@ -135,14 +135,18 @@ fn teacher_line(r: &IterationReport) -> MetricsLine {
     l
 }
 
-/// Phase I: the configured teacher, a finished one in the run directory, or a fresh training.
+/// Phase I: the scripted pilot, the configured teacher, a finished one in the run directory, or
+/// a fresh training.
 fn teacher_phase(
     cfg: &PipelineConfig,
     dir: &Path,
     opts: &RunOptions<'_>,
     metrics: &mut MetricsSink<'_>,
     summary: &mut RunSummary,
-) -> Result<Policy, LearnerError> {
+) -> Result<Expert, LearnerError> {
+    if let Some(pilot) = cfg.teacher.pilot {
+        return Ok(Expert::Scripted(pilot));
+    }
     let from_file = |p: &Path| -> Result<Policy, LearnerError> {
         let policy = Policy::from_bytes(&read(p)?, &opts.device)?;
         if policy.obs_dim() != TEACHER_OBS_DIM {
@@ -158,11 +162,11 @@ fn teacher_phase(
         Ok(policy)
     };
     if let Some(p) = &cfg.teacher.path {
-        return from_file(p);
+        return from_file(p).map(Expert::Learned);
     }
     let tdir = dir.join("teacher");
     if tdir.join("policy.bin").is_file() {
-        return from_file(&tdir.join("policy.bin"));
+        return from_file(&tdir.join("policy.bin")).map(Expert::Learned);
     }
     let ckpt = tdir.join("checkpoint");
     let resume = (opts.resume && ckpt.join("train.json").is_file()).then_some(ckpt.as_path());
@@ -188,7 +192,7 @@ fn teacher_phase(
     }
     summary.teacher_steps = out.env_steps;
     summary.teacher_wall_s = out.wall_s;
-    Ok(out.policy)
+    Ok(Expert::Learned(out.policy))
 }
 
 /// Runs the pipeline of `cfg` (resolved and validated here) on `track` into `dir`.
@@ -308,8 +312,11 @@ pub fn run_pipeline(
     let t_eval = Instant::now();
     let mut rows = Vec::new();
     if let Some(t) = &teacher {
-        let r = evaluate_policy(t, ActorInput::Teacher, &cfg.env, track.clone(), &cfg.eval)?;
-        rows.push(EvalRow::new("teacher", &r));
+        let env = EnvConfig { student_obs: false, ..cfg.env.clone() };
+        let r = sim::evaluate(&env, track.clone(), &cfg.eval, &mut &*t)
+            .map_err(|e| LearnerError::Sim(e.to_string()))?;
+        let name = if matches!(t, Expert::Scripted(_)) { "teacher (scripted pilot)" } else { "teacher" };
+        rows.push(EvalRow::new(name, &r));
     }
     if let (Some(s), Some(il), Some(_)) = (&il_student, cfg.method.il(), cfg.method.rl()) {
         let name = match il {
