@@ -165,7 +165,7 @@ mod tests {
             beta,
             record_executed: true,
         };
-        let expert = Expert::Learned(teacher.clone());
+        let expert = Expert::Learned(Box::new(teacher.clone()));
         let out = collect(&spec, &expert, Some(&student), &mut Rng::new(4)).unwrap();
         assert_eq!(out.data.len(), n * steps);
         // Binomial(1600, 0.3): σ ≈ 0.0115; 4σ bounds.
@@ -215,7 +215,7 @@ mod tests {
         let mut want = vec![0.0f32; n * 4];
         for t in 0..steps {
             pilot.label(&replay, &mut want);
-            assert_eq!(&sp.data.label(t * n)[..], &want[..4]);
+            assert_eq!(sp.data.label(t * n), &want[..4]);
             replay.step(&sp.executed[t * n * 4..(t + 1) * n * 4]);
         }
     }

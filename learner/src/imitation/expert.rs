@@ -8,7 +8,7 @@ use sim::{BatchPolicy, ScriptedPilot, VecEnv};
 #[derive(Clone, Debug)]
 pub enum Expert {
     /// A state-based policy; its mean action is the label.
-    Learned(Policy),
+    Learned(Box<Policy>),
     /// `sim::ScriptedPilot` — slow but safe; lets the IL/RL phases be exercised without a teacher.
     Scripted(ScriptedPilot),
 }

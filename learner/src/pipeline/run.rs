@@ -162,11 +162,11 @@ fn teacher_phase(
         Ok(policy)
     };
     if let Some(p) = &cfg.teacher.path {
-        return from_file(p).map(Expert::Learned);
+        return from_file(p).map(|p| Expert::Learned(Box::new(p)));
     }
     let tdir = dir.join("teacher");
     if tdir.join("policy.bin").is_file() {
-        return from_file(&tdir.join("policy.bin")).map(Expert::Learned);
+        return from_file(&tdir.join("policy.bin")).map(|p| Expert::Learned(Box::new(p)));
     }
     let ckpt = tdir.join("checkpoint");
     let resume = (opts.resume && ckpt.join("train.json").is_file()).then_some(ckpt.as_path());
@@ -192,7 +192,7 @@ fn teacher_phase(
     }
     summary.teacher_steps = out.env_steps;
     summary.teacher_wall_s = out.wall_s;
-    Ok(Expert::Learned(out.policy))
+    Ok(Expert::Learned(Box::new(out.policy)))
 }
 
 /// Runs the pipeline of `cfg` (resolved and validated here) on `track` into `dir`.
