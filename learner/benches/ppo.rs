@@ -35,23 +35,28 @@ fn bench_update(c: &mut Criterion) {
     let mut g = c.benchmark_group("ppo_update");
     g.sample_size(10);
 
-    // Teacher: 16384 samples, one epoch of 4 minibatches of 4096.
+    // Teacher: 16384 samples, one epoch, as 4 minibatches of 4096 or 16 of 1024 (the default).
     let batch = synthetic_batch(128, 128, PRIV, 1);
-    for threads in [1usize, 2] {
-        for act in [Activation::Tanh, Activation::Relu] {
-            let cfg = PpoConfig { epochs: 1, minibatches: 4, threads, ..PpoConfig::default() };
-            let mut actor = ActorConfig::teacher(PRIV);
-            let mut critic = CriticConfig::privileged(PRIV);
-            for net in [&mut actor.net, &mut critic.net] {
-                if let NetConfig::Mlp { activation, .. } = net {
-                    *activation = act;
-                }
+    for (minibatches, threads, act) in [
+        (4usize, 1usize, Activation::Tanh),
+        (4, 1, Activation::Relu),
+        (4, 2, Activation::Relu),
+        (16, 1, Activation::Relu),
+        (16, 2, Activation::Relu),
+    ] {
+        let cfg = PpoConfig { epochs: 1, minibatches, threads, ..PpoConfig::default() };
+        let mut actor = ActorConfig::teacher(PRIV);
+        let mut critic = CriticConfig::privileged(PRIV);
+        for net in [&mut actor.net, &mut critic.net] {
+            if let NetConfig::Mlp { activation, .. } = net {
+                *activation = act;
             }
-            let mut ppo = PpoLearner::new(cfg, actor, critic, 128, 1, &device).unwrap();
-            g.throughput(Throughput::Elements(batch.len() as u64));
-            let name = format!("teacher_mlp_{act:?}_16384x1_mb4096_t{threads}");
-            g.bench_function(name, |bch| bch.iter(|| ppo.update(&batch).unwrap()));
         }
+        let mut ppo = PpoLearner::new(cfg, actor, critic, 128, 1, &device).unwrap();
+        g.throughput(Throughput::Elements(batch.len() as u64));
+        let mb = batch.len() / minibatches;
+        let name = format!("teacher_mlp_{act:?}_16384x1_mb{mb}_t{threads}");
+        g.bench_function(name, |bch| bch.iter(|| ppo.update(&batch).unwrap()));
     }
 
     // Student: TCN over 32 corner frames, asymmetric MLP critic; 2048 samples, 4 × 512. The

@@ -3,7 +3,8 @@
 //! ```text
 //! cargo run --release -p learner --example train_teacher -- \
 //!     [--config teacher.toml] [--track splits] [--steps 20000000] [--seed 1] \
-//!     [--envs 128] [--rollout 128] [--epochs 5] [--minibatches 4] [--eval-every 20] \
+//!     [--envs 128] [--rollout 128] [--epochs 5] [--minibatches 16] [--eval-every 20] \
+//!     [--eval-trials 20] [--lr 3e-4] [--ent 0] [--gamma 0.99] [--init-log-std 0] [--threads 2] \
 //!     [--out runs/teacher-splits] [--resume runs/teacher-splits/checkpoint]
 //! ```
 //! Prints one line per iteration; writes the run directory described in `learner::teacher`.
@@ -44,6 +45,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 cfg.ppo.lr_critic = cfg.ppo.lr_actor;
             }
             "--ent" => cfg.ppo.ent_coef = v.parse()?,
+            "--gamma" => cfg.ppo.gamma = v.parse()?,
+            "--init-log-std" => cfg.actor.init_log_std = v.parse()?,
+            "--threads" => cfg.ppo.threads = v.parse()?,
             _ => return Err(format!("unknown option {k}").into()),
         }
     }

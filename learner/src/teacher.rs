@@ -49,7 +49,9 @@ pub struct TeacherConfig {
 
 impl Default for TeacherConfig {
     fn default() -> Self {
-        let ppo = PpoConfig { epochs: 5, minibatches: 4, ..PpoConfig::default() };
+        // 16 minibatches of 1024: more optimiser steps per sample than 4 × 4096, and burn runs
+        // 1024-row matmuls faster per row (cache-resident activations); measured both.
+        let ppo = PpoConfig { epochs: 5, minibatches: 16, ..PpoConfig::default() };
         Self {
             env: EnvConfig::default(),
             num_envs: 128,
