@@ -151,7 +151,27 @@ fn the_scripted_pilot_can_be_the_expert() {
     assert_eq!(rows[0].success_rate, 100.0);
     assert!(!dir.join("teacher").exists());
     assert_eq!(out.summary.teacher_steps, 0);
+
+    // Fine-tuning methods can share that imitation phase: no Phase I or II runs.
+    let ours = tmp("il-init");
+    let cfg =
+        PipelineConfig { method: Method::Ours, il_init: Some(dir.join("student.bin")), ..tiny(Method::Ours) };
+    let out = run(&cfg, &ours, false, None);
+    let names: Vec<String> = out.table.unwrap().rows.into_iter().map(|r| r.policy).collect();
+    assert_eq!(names, ["dagger (init)", "ours"]);
+    assert!(!ours.join("il").exists() && !ours.join("teacher").exists());
+    assert_eq!((out.summary.il_steps, out.summary.teacher_steps), (0, 0));
+    let bad = PipelineConfig { method: Method::Dagger, ..cfg };
+    let track = Track::builtin("splits").unwrap();
+    let r = run_pipeline(
+        &bad,
+        &track,
+        &tmp("il-init-bad"),
+        RunOptions { device: Device::flex(), resume: false, on_metrics: None, stop: None },
+    );
+    assert!(matches!(r, Err(learner::LearnerError::Config { key: "il_init", .. })));
     let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&ours);
 }
 
 #[test]

@@ -90,6 +90,9 @@ pub struct PipelineArgs {
     /// skips Phase I)
     #[arg(long)]
     pub teacher: Option<PathBuf>,
+    /// an imitation-trained student.bin to fine-tune (skips Phase II; methods with IL + RL)
+    #[arg(long)]
+    pub il_init: Option<PathBuf>,
     #[arg(long)]
     pub seed: Option<u64>,
     /// trials of the final evaluation
@@ -205,6 +208,9 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
             cfg.teacher.pilot = None;
         }
         None => {}
+    }
+    if let Some(p) = &a.il_init {
+        cfg.il_init = Some(p.clone());
     }
     if let Some(s) = a.seed {
         cfg.seed = s;

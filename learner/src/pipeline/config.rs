@@ -108,6 +108,10 @@ pub struct PipelineConfig {
     /// phase from `obs` and `history`).
     pub env: EnvConfig,
     pub teacher: TeacherPhase,
+    /// An imitation-trained student (`student.bin` / `il/student.bin` of another run) to start RL
+    /// from: skips Phase II (and Phase I, unless `teacher.path` or `teacher.pilot` is given for
+    /// the table). Lets several fine-tuning methods share one imitation phase.
+    pub il_init: Option<PathBuf>,
     /// The student's architecture (its TCN history must be `history`).
     pub student: ActorConfig,
     pub il: ImitationConfig,
@@ -140,6 +144,7 @@ impl PipelineConfig {
             seed: 1,
             env,
             teacher: TeacherPhase::default(),
+            il_init: None,
             student: ActorConfig::student_corners(32),
             il: ImitationConfig::default(),
             rl: FinetuneConfig::default(),
@@ -232,13 +237,16 @@ impl PipelineConfig {
         if self.teacher.path.is_some() && self.teacher.pilot.is_some() {
             return bad("teacher.pilot", "give either a teacher path or the scripted pilot".into());
         }
-        if self.method.needs_teacher() && self.teacher.path.is_none() && self.teacher.pilot.is_none() {
+        if self.il_init.is_some() && (self.method.il().is_none() || self.method.rl().is_none()) {
+            return bad("il_init", format!("`{}` has no imitation phase followed by RL", self.method.name()));
+        }
+        if self.trains_teacher() {
             self.teacher.train.validate()?;
             if self.teacher.train.actor.obs_dim() != TEACHER_OBS_DIM {
                 return bad("teacher.train.actor", "the teacher sees the privileged state".into());
             }
         }
-        if self.method.il().is_some() {
+        if self.method.il().is_some() && self.il_init.is_none() {
             self.il.validate()?;
         }
         if self.method.rl().is_some() {
@@ -248,6 +256,21 @@ impl PipelineConfig {
             return bad("eval.trials", "the final evaluation needs ≥ 1 trial".into());
         }
         Ok(())
+    }
+
+    /// Whether Phase I trains a teacher (none is given and imitation needs one).
+    pub fn trains_teacher(&self) -> bool {
+        self.method.needs_teacher()
+            && self.il_init.is_none()
+            && self.teacher.path.is_none()
+            && self.teacher.pilot.is_none()
+    }
+
+    /// Whether a teacher (trained, loaded or scripted) takes part: imitation needs one, and a
+    /// given one is evaluated for the table.
+    pub fn has_teacher(&self) -> bool {
+        self.method.needs_teacher()
+            && (self.il_init.is_none() || self.teacher.path.is_some() || self.teacher.pilot.is_some())
     }
 
     /// The student's environment (corner history of length H).

@@ -195,6 +195,45 @@ fn teacher_phase(
     Ok(Expert::Learned(Box::new(out.policy)))
 }
 
+/// Phase II: a finished student in the run directory, or imitation of `teacher` (resumed when a
+/// checkpoint exists). `None` without a teacher (no imitation phase) or when stopped early.
+fn imitation_phase(
+    cfg: &PipelineConfig,
+    track: &Track,
+    il_dir: &Path,
+    teacher: Option<&Expert>,
+    opts: &RunOptions<'_>,
+    metrics: &mut MetricsSink<'_>,
+    summary: &mut RunSummary,
+) -> Result<Option<Policy>, LearnerError> {
+    let Some(teacher) = teacher else { return Ok(None) };
+    if il_dir.join("student.bin").is_file() {
+        return Ok(Some(Policy::from_bytes(&read(&il_dir.join("student.bin"))?, &opts.device)?));
+    }
+    let student_env = cfg.student_env();
+    let out = run_imitation(
+        &IlSetup {
+            cfg: &cfg.il,
+            student: &cfg.student,
+            env: &student_env,
+            track,
+            teacher,
+            seed: cfg.seed,
+            device: opts.device.clone(),
+            dir: Some(il_dir),
+            resume: opts.resume,
+            stop_after_rounds: match opts.stop {
+                Some(Stop::AfterIlRounds(k)) => Some(k),
+                _ => None,
+            },
+        },
+        metrics,
+    )?;
+    summary.il_steps = out.env_steps;
+    summary.il_wall_s = out.wall_s;
+    Ok(out.finished.then_some(out.policy))
+}
+
 /// Runs the pipeline of `cfg` (resolved and validated here) on `track` into `dir`.
 pub fn run_pipeline(
     cfg: &PipelineConfig,
@@ -231,45 +270,32 @@ pub fn run_pipeline(
     let unfinished =
         |summary: RunSummary| PipelineOutcome { finished: false, student: None, table: None, summary };
 
-    let teacher = if cfg.method.needs_teacher() {
+    let teacher = if cfg.has_teacher() {
         Some(teacher_phase(&cfg, dir, &opts, &mut metrics, &mut summary)?)
     } else {
         None
     };
 
-    // A teacher exists exactly when the method has an imitation phase.
-    let il_student = match &teacher {
-        Some(_) if il_dir.join("student.bin").is_file() => {
-            Some(Policy::from_bytes(&read(&il_dir.join("student.bin"))?, &opts.device)?)
+    let il_student = if let Some(p) = &cfg.il_init {
+        let s = Policy::from_bytes(&read(p)?, &opts.device)?;
+        if s.obs_dim() != student_env.student_obs_dim() {
+            return Err(LearnerError::Config {
+                key: "il_init",
+                reason: format!(
+                    "{} takes {} inputs, H × corners is {}",
+                    p.display(),
+                    s.obs_dim(),
+                    student_env.student_obs_dim()
+                ),
+            });
         }
-        Some(teacher_policy) => {
-            let out = run_imitation(
-                &IlSetup {
-                    cfg: &cfg.il,
-                    student: &cfg.student,
-                    env: &student_env,
-                    track,
-                    teacher: teacher_policy,
-                    seed: cfg.seed,
-                    device: opts.device.clone(),
-                    dir: Some(&il_dir),
-                    resume: opts.resume,
-                    stop_after_rounds: match opts.stop {
-                        Some(Stop::AfterIlRounds(k)) => Some(k),
-                        _ => None,
-                    },
-                },
-                &mut metrics,
-            )?;
-            summary.il_steps = out.env_steps;
-            summary.il_wall_s = out.wall_s;
-            if !out.finished {
-                return Ok(unfinished(summary));
-            }
-            Some(out.policy)
-        }
-        None => None,
+        Some(s)
+    } else {
+        imitation_phase(&cfg, track, &il_dir, teacher.as_ref(), &opts, &mut metrics, &mut summary)?
     };
+    if cfg.method.il().is_some() && il_student.is_none() {
+        return Ok(unfinished(summary));
+    }
 
     let final_student = match cfg.method.rl() {
         Some(_) if rl_dir.join("policy.bin").is_file() => {
