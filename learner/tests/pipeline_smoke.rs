@@ -195,10 +195,17 @@ fn same_seed_same_metrics() {
 
 #[test]
 fn interrupted_runs_resume_to_the_same_metrics() {
-    let cfg = tiny(Method::Ours);
+    // α from the training episodes: the return window is part of the checkpointed state.
+    let mut cfg = tiny(Method::Ours);
+    cfg.rl.adaptive.alpha_source = learner::finetune::AlphaSource::Rollout;
+    // Episodes of ≤ 20 steps end inside every α window of 2 × 16 steps.
+    cfg.env.max_steps = 20;
     let whole = tmp("resume-whole");
     run(&cfg, &whole, false, None);
     let want = deterministic(&whole);
+    let alphas: Vec<f64> =
+        want.iter().filter(|l| l.phase == "rl").filter_map(|l| l.get("charts/alpha")).collect();
+    assert!(alphas.len() >= 2 && alphas.iter().any(|a| *a != 1.0), "α was measured and moved: {alphas:?}");
 
     // Stopped after DAgger round 1, then after RL update 2 (a checkpoint boundary), then finished.
     let cut = tmp("resume-cut");

@@ -22,6 +22,21 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::LearnerError;
 
+/// Where r_init and r_rollout come from. The paper's wording allows both ("execute π_pre to
+/// collect r_init", "evaluate policy to collect r_rollout").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AlphaSource {
+    /// Mean return of a separate evaluation with the mean action (`rl.eval`): r_init before the
+    /// critic warm-up, r_rollout every N iterations.
+    #[default]
+    Eval,
+    /// Mean return of the training episodes (the exploring policy PPO optimises): r_init over the
+    /// N frozen warm-up iterations, r_rollout over the N iterations before each update of α.
+    /// No extra simulation; an interval without a finished episode leaves α unchanged.
+    Rollout,
+}
+
 /// Constants of Algorithm 1 (the paper does not publish them; these are bootfly's defaults).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -39,6 +54,7 @@ pub struct AdaptiveConfig {
     pub c_clip: f64,
     /// Floor of |r_init| in the ratio (see the module docs).
     pub r_floor: f64,
+    pub alpha_source: AlphaSource,
 }
 
 impl Default for AdaptiveConfig {
@@ -55,6 +71,7 @@ impl Default for AdaptiveConfig {
             c_critic: 1e-4,
             c_clip: 0.05,
             r_floor: 1.0,
+            alpha_source: AlphaSource::Eval,
         }
     }
 }

@@ -11,7 +11,7 @@ pub mod config;
 pub mod pirlnav;
 pub mod run;
 
-pub use adaptive::{AdaptiveConfig, AdaptiveState};
+pub use adaptive::{AdaptiveConfig, AdaptiveState, AlphaSource};
 pub use config::{FinetuneConfig, RlMethod};
 pub use pirlnav::{PirlnavConfig, PirlnavRates};
 pub use run::{RlOutcome, RlSetup, rewind_metrics, run_finetune};

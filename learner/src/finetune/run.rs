@@ -20,7 +20,7 @@ use sim::{EnvConfig, EvalReport, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
-use crate::finetune::adaptive::AdaptiveState;
+use crate::finetune::adaptive::{AdaptiveState, AlphaSource};
 use crate::finetune::config::{FinetuneConfig, RlMethod};
 use crate::imitation::run::{episode_metrics, eval_metrics};
 use crate::metrics::{MetricsLine, MetricsSink, remove_phase, truncate_phase};
@@ -39,6 +39,8 @@ struct RlState {
     wall_s: f64,
     source_rng: Option<[u64; 4]>,
     adaptive: Option<AdaptiveState>,
+    /// Training-episode returns since the last α update (`AlphaSource::Rollout`): sum, count.
+    window: (f64, u64),
 }
 
 /// Everything one Phase III run needs.
@@ -176,15 +178,19 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
     let total_updates = cfg.planned_updates();
     let mut last_eval = None;
 
-    // Algorithm 1, line 2: execute the pretrained policy for r_init.
-    if s.method == RlMethod::Ours && st.adaptive.is_none() {
+    // Algorithm 1, line 2: execute the pretrained policy for r_init (with `Rollout` it is the
+    // warm-up's training return, measured below; the evaluation is still logged as a baseline).
+    let alpha_source = cfg.adaptive.alpha_source;
+    if s.method == RlMethod::Ours && st.iteration == 0 && st.adaptive.is_none() {
         let r = evaluate(s, &learner.policy()?)?;
-        let state = AdaptiveState::new(&cfg.adaptive, r.mean_return);
         let mut line = MetricsLine::new(PHASE, 0, 0);
-        line.set("charts/r_init", state.r_init).set("charts/alpha", 1.0);
+        if alpha_source == AlphaSource::Eval {
+            let state = AdaptiveState::new(&cfg.adaptive, r.mean_return);
+            line.set("charts/r_init", state.r_init).set("charts/alpha", 1.0);
+            st.adaptive = Some(state);
+        }
         eval_metrics(&mut line, &r);
         metrics.write(&line)?;
-        st.adaptive = Some(state);
         last_eval = Some(r);
     }
 
@@ -225,18 +231,39 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
             RlMethod::Ours => {
                 let a = &cfg.adaptive;
                 if a.evaluates_at(k) {
-                    let r = evaluate(s, &learner.policy()?)?;
-                    let state = st.adaptive.as_mut().expect("r_init was measured");
-                    state.observe(a, r.mean_return);
-                    eval_metrics(&mut line, &r);
-                    last_eval = Some(r);
+                    let ev = evaluate(s, &learner.policy()?)?;
+                    let r = match alpha_source {
+                        AlphaSource::Eval => Some(ev.mean_return),
+                        AlphaSource::Rollout => {
+                            let (sum, n) = std::mem::take(&mut st.window);
+                            (n > 0).then(|| sum / n as f64)
+                        }
+                    };
+                    match (r, st.adaptive.as_mut()) {
+                        (Some(r), Some(state)) => {
+                            state.observe(a, r);
+                        }
+                        // The first window is the frozen warm-up: r_init.
+                        (Some(r), None) => st.adaptive = Some(AdaptiveState::new(a, r)),
+                        (None, _) => {}
+                    }
+                    eval_metrics(&mut line, &ev);
+                    last_eval = Some(ev);
                 }
-                let state = st.adaptive.as_ref().expect("r_init was measured");
                 learner.hyper.train_actor = !a.actor_frozen(k);
-                learner.hyper.lr_actor = state.lr_actor;
-                learner.hyper.lr_critic = state.lr_critic;
-                learner.hyper.clip = state.clip as f32;
-                line.set("charts/alpha", state.alpha).set("charts/r_init", state.r_init);
+                match &st.adaptive {
+                    Some(state) => {
+                        learner.hyper.lr_actor = state.lr_actor;
+                        learner.hyper.lr_critic = state.lr_critic;
+                        learner.hyper.clip = state.clip as f32;
+                        line.set("charts/alpha", state.alpha).set("charts/r_init", state.r_init);
+                    }
+                    None => {
+                        learner.hyper.lr_actor = a.lr_actor;
+                        learner.hyper.lr_critic = a.lr_critic;
+                        learner.hyper.clip = a.clip as f32;
+                    }
+                }
             }
             RlMethod::Pirlnav => {
                 let r = cfg.pirlnav.rates(k, total_updates);
@@ -266,6 +293,10 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
         st.env_steps += batch_size;
         st.source_rng = Some(source.rng_state());
         st.wall_s = wall0 + started.elapsed().as_secs_f64();
+        for e in source.last_episodes() {
+            st.window.0 += e.episode_return;
+            st.window.1 += 1;
+        }
 
         if s.method != RlMethod::Ours
             && cfg.eval_every > 0
