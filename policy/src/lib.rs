@@ -5,6 +5,8 @@
 //!   paper's teacher, 2×256) or the TCN student (3 dilated causal conv layers over the last H
 //!   frames → 128-d embedding → 2-layer MLP).
 //! - [`Critic`]: a value network, usually an MLP on the privileged state.
+//! - [`encoder`]: the frozen image encoder of pixel students ([`FrameEncoder`], the compact CNN
+//!   [`FrozenEncoder`] and its versioned artifact file).
 //! - [`RunningNorm`]: running observation statistics, saved with the weights.
 //! - [`Policy`]: one published policy version — actor + normaliser + config — with batched
 //!   inference that needs no autodiff, and a self-describing byte format for checkpoints and the
@@ -24,6 +26,7 @@ pub mod activation;
 pub mod actor;
 pub mod bytes;
 pub mod critic;
+pub mod encoder;
 pub mod error;
 pub mod gaussian;
 pub mod init;
@@ -37,6 +40,7 @@ pub use activation::Activation;
 pub use actor::{Actor, ActorConfig};
 pub use bytes::{module_from_bytes, module_to_bytes};
 pub use critic::{Critic, CriticConfig};
+pub use encoder::{EncoderConfig, FrameEncoder, FrozenEncoder};
 pub use error::PolicyError;
 pub use net::{Net, NetConfig};
 pub use normalizer::RunningNorm;
