@@ -21,6 +21,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Fly the scripted pilot and write the camera's rendered frames as PNG files.
     Render(RenderArgs),
+    /// Pretrain the compact image encoder on rendered frames and write the frozen artifact.
+    PretrainEncoder(crate::commands::pretrain_encoder::PretrainEncoderArgs),
     /// Serve the learner (PPO on batches from remote actors) for a run config.
     Learner(crate::commands::learner::LearnerArgs),
     /// Run a stateless rollout worker for a coordinator.

@@ -16,12 +16,15 @@
 //! - [`finetune`]: Phase III — Algorithm 1 (adaptive fine-tuning), PIRLNav, vanilla fine-tuning
 //!   and RL from scratch, with an asymmetric critic.
 //! - [`pipeline`]: teacher → imitation → RL for one track and method, writing a run directory.
+//! - [`encoder_pretrain`]: pretraining the frozen image encoder of pixel students on rendered
+//!   frames of perturbed scripted-pilot flights (regressing gate corners and the next gate's pose).
 //! - [`metrics`]: CleanRL-named JSON-lines metrics shared by the phases.
 //! - [`service`]: the learner as a gRPC service (remote actors feed the same algorithms).
 //!
 //! Invariant: nothing here names a burn backend; callers hand in a `Device`.
 
 pub mod checkpoint;
+pub mod encoder_pretrain;
 pub mod error;
 pub mod eval;
 pub mod finetune;

@@ -6,6 +6,7 @@ mod env_setup;
 mod eval;
 pub mod learner;
 pub mod pipeline;
+pub mod pretrain_encoder;
 mod render;
 mod service_setup;
 pub mod status;
@@ -17,6 +18,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(a) => eval::run(a),
         Command::Render(a) => render::run(a),
+        Command::PretrainEncoder(a) => pretrain_encoder::run(a),
         Command::Learner(a) => learner::run(a),
         Command::Actor(a) => actor::run(a),
         Command::Coordinator(a) => coordinator::run(a),

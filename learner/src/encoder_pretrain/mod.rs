@@ -1,0 +1,264 @@
+//! Pretraining the frozen image encoder (DESIGN.md §5): regress privileged targets (next gates'
+//! noise-free corners, next gate's relative pose) from rendered frames through a small head, then
+//! keep only the encoder, frozen.
+//!
+//! The paper uses an ImageNet ResNet50; with no downloadable weights, bootfly trains its own
+//! compact CNN on what the renderer draws. The targets are exactly what a racing policy needs to
+//! see in a frame — where the gates are — so the 128-d embedding is pushed to carry them.
+//! Train and held-out frames come from different flights (different seeds), so the held-out loss
+//! measures generalisation to new views rather than to neighbouring frames.
+
+mod data;
+
+pub use data::{FrameSet, ViewSampling, render_frames, write_targets};
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use policy::PolicyError;
+use policy::burn;
+use policy::encoder::{EncoderConfig, EncoderHead, FrozenEncoder, InputNorm};
+use serde::{Deserialize, Serialize};
+use sim::{EnvConfig, RenderConfig, Rng, Track};
+
+use crate::error::LearnerError;
+
+/// Frames per forward pass when evaluating a loss (bounds memory).
+const EVAL_CHUNK: usize = 256;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PretrainConfig {
+    /// training frames
+    pub frames: usize,
+    /// held-out frames (rendered from other flights)
+    pub heldout: usize,
+    /// Adam steps
+    pub steps: usize,
+    /// frames per minibatch
+    pub batch: usize,
+    pub lr: f64,
+    /// hidden width of the regression head (discarded after pretraining)
+    pub head_hidden: usize,
+    /// losses are evaluated every this many steps (and at the end)
+    pub eval_every: usize,
+    /// threads for rendering the frames
+    pub threads: usize,
+    pub views: ViewSampling,
+    /// conv channels per layer (`EncoderConfig::compact` when empty); the resolution always
+    /// comes from the render config
+    pub channels: Vec<usize>,
+    pub kernels: Vec<usize>,
+    pub embed: usize,
+}
+
+impl Default for PretrainConfig {
+    fn default() -> Self {
+        let c = EncoderConfig::compact(96, 64);
+        Self {
+            frames: 8192,
+            heldout: 512,
+            steps: 600,
+            batch: 64,
+            lr: 1e-3,
+            head_hidden: 128,
+            eval_every: 50,
+            threads: 2,
+            views: ViewSampling::default(),
+            channels: c.channels,
+            kernels: c.kernels,
+            embed: c.embed,
+        }
+    }
+}
+
+impl PretrainConfig {
+    /// The encoder architecture at the render resolution.
+    pub fn encoder(&self, render: &RenderConfig) -> EncoderConfig {
+        EncoderConfig {
+            width: render.width as usize,
+            height: render.height as usize,
+            channels: self.channels.clone(),
+            kernels: self.kernels.clone(),
+            embed: self.embed,
+        }
+    }
+
+    pub fn validate(&self, render: &RenderConfig) -> Result<(), LearnerError> {
+        let bad = |key, reason: &str| Err(LearnerError::Config { key, reason: reason.into() });
+        if self.frames == 0 {
+            return bad("pretrain.frames", "must be ≥ 1");
+        }
+        if self.heldout == 0 {
+            return bad("pretrain.heldout", "must be ≥ 1");
+        }
+        if self.batch == 0 {
+            return bad("pretrain.batch", "must be ≥ 1");
+        }
+        if self.eval_every == 0 {
+            return bad("pretrain.eval_every", "must be ≥ 1");
+        }
+        if self.threads == 0 {
+            return bad("pretrain.threads", "must be ≥ 1");
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad("pretrain.lr", "must be finite and > 0");
+        }
+        if self.head_hidden == 0 {
+            return bad("pretrain.head_hidden", "must be ≥ 1");
+        }
+        self.views.validate()?;
+        // The architecture's own errors name `encoder.*` keys; report them as config errors too.
+        self.encoder(render).validate().map_err(|e| match e {
+            PolicyError::Config { key, reason } => LearnerError::Config { key, reason },
+            other => other.into(),
+        })
+    }
+}
+
+/// Losses at one point of the run (MSE per target float).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LossPoint {
+    pub step: usize,
+    /// on a fixed subset of the training frames (the same frames every time)
+    pub train: f64,
+    pub heldout: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PretrainReport {
+    pub curve: Vec<LossPoint>,
+    /// held-out MSE of always predicting the training targets' mean: the loss to beat
+    pub heldout_baseline: f64,
+    pub train_frames: usize,
+    pub heldout_frames: usize,
+    pub render_seconds: f64,
+    pub train_seconds: f64,
+}
+
+pub struct PretrainOutcome {
+    pub encoder: FrozenEncoder,
+    pub report: PretrainReport,
+}
+
+/// Renders the datasets and pretrains; `on_point` sees each loss point as it is measured.
+#[allow(clippy::too_many_arguments)]
+pub fn pretrain(
+    cfg: &PretrainConfig,
+    env: &EnvConfig,
+    track: &Track,
+    render: &RenderConfig,
+    seed: u64,
+    device: &Device,
+    mut on_point: impl FnMut(&LossPoint),
+) -> Result<PretrainOutcome, LearnerError> {
+    cfg.validate(render)?;
+    let t0 = std::time::Instant::now();
+    let train = render_frames(env, track, render, &cfg.views, cfg.frames, seed, cfg.threads)?;
+    let held = render_frames(env, track, render, &cfg.views, cfg.heldout, seed ^ 0x9e37_79b9, cfg.threads)?;
+    let render_seconds = t0.elapsed().as_secs_f64();
+    let enc_cfg = cfg.encoder(render);
+    let norm = train.input_norm();
+    let heldout_baseline = mean_baseline(&train, &held);
+
+    let t1 = std::time::Instant::now();
+    let ad = device.clone().autodiff();
+    let mut rng = Rng::derive(seed, 0xe2c0_0002);
+    let net = EncoderHead::new(&enc_cfg, cfg.head_hidden, train.target_dim, &mut rng, device)?;
+    let mut net = net.to_device(&ad).train();
+    let mut opt = AdamConfig::new().init();
+    let probe: Vec<usize> = (0..train.len().min(held.len().max(EVAL_CHUNK))).collect();
+    let held_idx: Vec<usize> = (0..held.len()).collect();
+    let mut curve = Vec::new();
+    let mut idx = vec![0usize; cfg.batch];
+    let (w, h) = (enc_cfg.width, enc_cfg.height);
+    let mut frames = Vec::with_capacity(cfg.batch * train.frame_len);
+    let mut targets = Vec::with_capacity(cfg.batch * train.target_dim);
+    for step in 0..=cfg.steps {
+        if step % cfg.eval_every == 0 || step == cfg.steps {
+            let valid = net.valid();
+            let p = LossPoint {
+                step,
+                train: eval_loss(&valid, &norm, &train, &probe, w, h, device)?,
+                heldout: eval_loss(&valid, &norm, &held, &held_idx, w, h, device)?,
+            };
+            on_point(&p);
+            curve.push(p);
+        }
+        if step == cfg.steps {
+            break;
+        }
+        for i in idx.iter_mut() {
+            *i = rng.below(train.len() as u64) as usize;
+        }
+        gather(&train, &idx, &mut frames, &mut targets);
+        let x = norm.to_tensor(&frames, idx.len(), w, h, &ad)?;
+        let y = Tensor::<2>::from_data(TensorData::new(targets.clone(), [idx.len(), train.target_dim]), &ad);
+        let loss = (net.forward(x) - y).square().mean();
+        let mut g = loss.backward();
+        let grads = GradientsParams::from_module(&mut g, &net);
+        net = opt.step(cfg.lr, net, grads);
+    }
+    let train_seconds = t1.elapsed().as_secs_f64();
+    let encoder = FrozenEncoder::from_parts(enc_cfg, norm, net.valid().encoder)?;
+    let report = PretrainReport {
+        curve,
+        heldout_baseline,
+        train_frames: train.len(),
+        heldout_frames: held.len(),
+        render_seconds,
+        train_seconds,
+    };
+    Ok(PretrainOutcome { encoder, report })
+}
+
+fn gather(set: &FrameSet, idx: &[usize], frames: &mut Vec<u8>, targets: &mut Vec<f32>) {
+    frames.clear();
+    targets.clear();
+    for &i in idx {
+        frames.extend_from_slice(set.frame(i));
+        targets.extend_from_slice(set.target(i));
+    }
+}
+
+/// MSE per target float of `net` on the frames `idx` of `set`.
+fn eval_loss(
+    net: &EncoderHead,
+    norm: &InputNorm,
+    set: &FrameSet,
+    idx: &[usize],
+    w: usize,
+    h: usize,
+    device: &Device,
+) -> Result<f64, LearnerError> {
+    let (mut frames, mut targets) = (Vec::new(), Vec::new());
+    let mut se = 0.0f64;
+    for chunk in idx.chunks(EVAL_CHUNK) {
+        gather(set, chunk, &mut frames, &mut targets);
+        let x = norm.to_tensor(&frames, chunk.len(), w, h, device)?;
+        let y = net.forward(x).into_data();
+        let y = y.as_slice::<f32>().map_err(|e| LearnerError::Batch(format!("pretrain output: {e:?}")))?;
+        se += y.iter().zip(&targets).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
+    }
+    Ok(se / (idx.len() * set.target_dim).max(1) as f64)
+}
+
+/// Held-out MSE of predicting the training targets' per-column mean.
+fn mean_baseline(train: &FrameSet, held: &FrameSet) -> f64 {
+    let t = train.target_dim;
+    let mut mean = vec![0.0f64; t];
+    for row in train.targets.chunks_exact(t) {
+        mean.iter_mut().zip(row).for_each(|(m, v)| *m += *v as f64);
+    }
+    mean.iter_mut().for_each(|m| *m /= train.len().max(1) as f64);
+    let se: f64 = held
+        .targets
+        .chunks_exact(t)
+        .flat_map(|r| r.iter().zip(&mean))
+        .map(|(v, m)| (*v as f64 - m).powi(2))
+        .sum();
+    se / held.targets.len().max(1) as f64
+}
+
+#[cfg(test)]
+mod tests;
