@@ -5,6 +5,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Vector3;
+use sim::batch::{LANES, LaneCommand, LaneState, LaneVehicle};
 use sim::controller::motor_command;
 use sim::dynamics::rk4_step;
 use sim::{AeroModel, Command, EnvConfig, QuadState, Rng, VecEnv, Vehicle, VehicleParams};
@@ -61,5 +62,43 @@ fn rk4_substeps(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, vec_env_steps, rk4_substeps);
+/// One 60 Hz control step (9 controller + RK4 sub-steps) per environment: the scalar path against
+/// the batched one ([`sim::batch::LANES`] environments at once).
+fn control_steps(c: &mut Criterion) {
+    let v = Vehicle::new(VehicleParams::default()).unwrap();
+    let aero = AeroModel::Nominal;
+    let cmd = Command { collective: 9.81, body_rates: Vector3::new(0.1, -0.1, 0.05) };
+    let s0 = QuadState::at_rest(Vector3::new(0.0, 0.0, 2.0), 0.0, v.hover_motor_speeds());
+    let mut group = c.benchmark_group("control_step");
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("scalar", |b| {
+        let mut s = s0;
+        b.iter(|| {
+            s = sim::controller::step(&v, &aero, black_box(&s), &cmd, 1.0 / 60.0, 9);
+            if s.position.z < 0.0 {
+                s = s0;
+            }
+        })
+    });
+    let (mut ls, mut lv, mut lc) = (LaneState::default(), LaneVehicle::default(), LaneCommand::default());
+    for l in 0..LANES {
+        ls.set(l, &s0);
+        lv.set(l, &v);
+        lc.set(l, &cmd);
+    }
+    group.throughput(Throughput::Elements(LANES as u64));
+    group.bench_function(format!("batch_{LANES}_lanes"), |b| {
+        b.iter(|| {
+            sim::batch::step(&lv, &aero, black_box(&mut ls), &lc, 1.0 / 60.0, 9);
+            if ls.position[2].0[0] < 0.0 {
+                for l in 0..LANES {
+                    ls.set(l, &s0);
+                }
+            }
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, vec_env_steps, rk4_substeps, control_steps);
 criterion_main!(benches);

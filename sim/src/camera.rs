@@ -15,8 +15,9 @@
 //! with probability `dropout` (detector failures), and the survivors get pixel noise drawn *uniformly*
 //! from [−noise_px, noise_px] independently in u and v (so σ = noise_px/√3 per axis), then are clamped to
 //! the image (a detector cannot report a pixel outside it). If more than `slots` remain, the nearest
-//! (smallest depth along the optical axis) are kept. They are normalised to [0, 1] (u/width, v/height),
-//! sorted by u, written as (u, v) pairs, and the rest of the slots are (−1, −1). Occlusion (by other
+//! (smallest depth along the optical axis; equal depths ordered by u, then v) are kept. They are
+//! normalised to [0, 1] (u/width, v/height), sorted by u (then v), written as (u, v) pairs, and the rest
+//! of the slots are (−1, −1). Occlusion (by other
 //! gates or by a gate's own frame) is not modelled, and gates seen from behind are detected too.
 
 use nalgebra::{Matrix3, Vector3};
@@ -270,20 +271,63 @@ impl Camera {
         let slots = self.cfg.slots;
         let kept = &mut buf[..n];
         if n > slots {
-            // sort_unstable does not allocate (a stable sort would)
-            kept.sort_unstable_by(|a, b| a.depth.total_cmp(&b.depth));
+            // Only the nearest `slots` survive: a selection, not a full sort (sort_unstable would not
+            // allocate either, but this is a hot path). Equal depths are ordered by (u, v), so which
+            // detections survive a tie does not depend on the selection algorithm.
+            kept.select_nth_unstable_by(slots - 1, |a, b| {
+                a.depth.total_cmp(&b.depth).then(a.u.total_cmp(&b.u)).then(a.v.total_cmp(&b.v))
+            });
         }
-        let kept = &mut kept[..n.min(slots)];
-        kept.sort_unstable_by(|a, b| a.u.total_cmp(&b.u).then(a.v.total_cmp(&b.v)));
+        // Sort the survivors by (u, v). (u, v) is packed into one integer whose order is that of
+        // `total_cmp` on u, then on v, so a comparison is one integer compare and the sort moves 16-byte
+        // keys instead of detections; the pixels are unpacked from the keys afterwards.
+        let m = n.min(slots);
+        let mut keys = [0u128; MAX_SLOTS];
+        for (k, d) in keys.iter_mut().zip(&buf[..m]) {
+            *k = (order_key(d.u) as u128) << 64 | order_key(d.v) as u128;
+        }
+        insertion_sort(&mut keys[..m]);
         for (i, pair) in out.chunks_exact_mut(2).enumerate() {
-            match kept.get(i) {
-                Some(d) => {
-                    pair[0] = (d.u / w) as f32;
-                    pair[1] = (d.v / h) as f32;
-                }
-                None => pair.fill(MISSING),
+            if i < m {
+                let k = keys[i];
+                pair[0] = (from_order_key((k >> 64) as u64) / w) as f32;
+                pair[1] = (from_order_key(k as u64) / h) as f32;
+            } else {
+                pair.fill(MISSING);
             }
         }
+    }
+}
+
+/// An unsigned integer whose order is `f64::total_cmp`'s: negative numbers have all bits but the sign
+/// flipped (as in `total_cmp`), then the sign bit is flipped so that negatives sort first.
+#[inline]
+fn order_key(x: f64) -> u64 {
+    let b = x.to_bits();
+    let flip = ((b as i64 >> 63) as u64) >> 1;
+    (b ^ flip) ^ (1 << 63)
+}
+
+/// Inverse of [`order_key`].
+#[inline]
+fn from_order_key(k: u64) -> f64 {
+    let b = k ^ (1 << 63);
+    let flip = ((b as i64 >> 63) as u64) >> 1;
+    f64::from_bits(b ^ flip)
+}
+
+/// Ascending insertion sort: for the at most `slots` (16 by default) keys of a frame it beats the
+/// general-purpose sort, whose dispatch dominates at this size.
+#[inline]
+fn insertion_sort(keys: &mut [u128]) {
+    for i in 1..keys.len() {
+        let k = keys[i];
+        let mut j = i;
+        while j > 0 && keys[j - 1] > k {
+            keys[j] = keys[j - 1];
+            j -= 1;
+        }
+        keys[j] = k;
     }
 }
 

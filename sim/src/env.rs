@@ -329,11 +329,29 @@ impl Env {
 
     /// Advances one control step with `action` ∈ [−1, 1]⁴.
     pub fn step(&mut self, shared: &EnvShared, action: &[f32; 4]) -> StepResult {
+        let cmd = self.command(action);
+        let next =
+            controller::step(&self.vehicle, &shared.cfg.aero, &self.state, &cmd, shared.dt, shared.substeps);
+        self.finish_step(shared, action, next)
+    }
+
+    /// The low-level command for `action` (the first half of [`Env::step`]).
+    #[inline]
+    pub(crate) fn command(&self, action: &[f32; 4]) -> Command {
+        Command::from_action(&self.vehicle, action)
+    }
+
+    /// The second half of [`Env::step`]: everything after the physics, given the state `next` that
+    /// [`controller::step`] produced for [`Env::command`]'s command (computed here or, bit-identically,
+    /// by [`crate::batch::step`] together with other environments).
+    pub(crate) fn finish_step(
+        &mut self,
+        shared: &EnvShared,
+        action: &[f32; 4],
+        mut next: QuadState,
+    ) -> StepResult {
         let cfg = &shared.cfg;
-        let cmd = Command::from_action(&self.vehicle, action);
         let p0 = self.state.position;
-        let mut next =
-            controller::step(&self.vehicle, &cfg.aero, &self.state, &cmd, shared.dt, shared.substeps);
         let d = &cfg.disturbances;
         if d.jump_prob > 0.0 && self.rng.bernoulli(d.jump_prob) {
             next.position += random_unit(&mut self.rng) * d.jump_size;

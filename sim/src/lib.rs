@@ -8,6 +8,7 @@
 //! a crash or leaving the arena is an episode event, not an `Err`.
 
 pub mod aero;
+pub mod batch;
 pub mod camera;
 pub mod controller;
 pub mod dynamics;

@@ -81,8 +81,8 @@ pub enum SegmentEvent {
 
 /// A vertical square gate.
 ///
-/// Build with [`Gate::new`]: it caches the rotation, so changing `yaw` on an existing gate without
-/// rebuilding it leaves the cache stale.
+/// Build with [`Gate::new`]: it caches the rotation, the corners and a bounding radius, so changing
+/// `center`, `yaw` or `geometry` on an existing gate without rebuilding it leaves the caches stale.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Gate {
     /// centre of the opening, world frame, m
@@ -92,6 +92,10 @@ pub struct Gate {
     pub geometry: GateGeometry,
     /// R_WG: columns are the gate axes in the world frame
     r_wg: Matrix3<f64>,
+    /// [`Gate::corners`], computed once: every env reads them every step (camera, teacher observation)
+    corners: [Vector3<f64>; 4],
+    /// half-diagonal of the rim's box, m: the rim lies within this distance of the centre
+    rim_bound: f64,
 }
 
 impl Gate {
@@ -103,7 +107,13 @@ impl Gate {
             s,  c, 0.0,
             0.0, 0.0, 1.0,
         );
-        Gate { center, yaw, geometry, r_wg }
+        let outer_half = 0.5 * geometry.outer();
+        let rim_bound = (0.25 * geometry.depth * geometry.depth + 2.0 * outer_half * outer_half).sqrt();
+        let mut gate = Gate { center, yaw, geometry, r_wg, corners: [Vector3::zeros(); 4], rim_bound };
+        let h = 0.5 * geometry.inner;
+        gate.corners =
+            [(h, h), (-h, h), (-h, -h), (h, -h)].map(|(y, z)| gate.to_world(&Vector3::new(0.0, y, z)));
+        gate
     }
 
     /// Rotation gate → world (columns: flight direction, left, up).
@@ -132,22 +142,20 @@ impl Gate {
     /// The inner opening's corners in the world frame, in the order (seen along the flight direction)
     /// top-left, top-right, bottom-right, bottom-left, i.e. gate-frame (0, +h, +h), (0, −h, +h),
     /// (0, −h, −h), (0, +h, −h) with h = s/2.
+    #[inline]
     pub fn corners(&self) -> [Vector3<f64>; 4] {
-        let h = 0.5 * self.geometry.inner;
-        [(h, h), (-h, h), (-h, -h), (h, -h)].map(|(y, z)| self.to_world(&Vector3::new(0.0, y, z)))
+        self.corners
     }
 
     /// The same gate with opening and rim scaled by `scale` (domain randomisation of gate size);
     /// depth is kept, since it is the frame's material thickness, not its size.
     pub fn scaled(&self, scale: f64) -> Gate {
-        Gate {
-            geometry: GateGeometry {
-                inner: self.geometry.inner * scale,
-                rim: self.geometry.rim * scale,
-                depth: self.geometry.depth,
-            },
-            ..*self
-        }
+        let geometry = GateGeometry {
+            inner: self.geometry.inner * scale,
+            rim: self.geometry.rim * scale,
+            depth: self.geometry.depth,
+        };
+        Gate::new(self.center, self.yaw, geometry)
     }
 
     /// Classifies the movement of a drone of collision `radius` from `p0` to `p1` (world frame).
@@ -188,7 +196,24 @@ impl Gate {
 
     /// Whether the segment p0 → p1 (world frame) brings a drone of `radius` into contact with the rim.
     pub fn touches_rim(&self, p0: &Vector3<f64>, p1: &Vector3<f64>, radius: f64) -> bool {
-        self.rim_contact_local(&self.to_local(p0), &self.to_local(p1), radius)
+        !self.segment_clears_bound(p0, p1, radius)
+            && self.rim_contact_local(&self.to_local(p0), &self.to_local(p1), radius)
+    }
+
+    /// A cheap, conservative early-out for [`Gate::touches_rim`]: true when the segment's bounding box
+    /// lies entirely on one side of the sphere that holds the rim box grown by `radius` (so there is
+    /// certainly no contact). A track has several gates and a segment is near at most one or two, so
+    /// this skips most of the exact tests. The sphere's radius is over-estimated (|a + b| ≤ |a| + |b|,
+    /// √3 < 1.7321) and padded by far more than the rounding of [`Gate::to_local`], so it never
+    /// hides a contact the exact test would report.
+    #[inline]
+    fn segment_clears_bound(&self, p0: &Vector3<f64>, p1: &Vector3<f64>, radius: f64) -> bool {
+        let scale = p0.amax().max(p1.amax()).max(self.center.amax());
+        let bound = self.rim_bound + 1.7321 * radius + 1e-6 + 1e-12 * scale;
+        (0..3).any(|k| {
+            let c = self.center[k];
+            (p0[k] > c + bound && p1[k] > c + bound) || (p0[k] < c - bound && p1[k] < c - bound)
+        })
     }
 
     /// Rim contact for a gate-frame segment a → b.

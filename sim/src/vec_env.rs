@@ -6,13 +6,48 @@
 use rayon::prelude::*;
 
 use crate::SimError;
+use crate::batch::{self, LANES, LaneCommand, LaneState, LaneVehicle};
 use crate::env::{Env, EnvConfig, EnvShared, EpisodeStats};
 use crate::observation::TEACHER_OBS_DIM;
 use crate::track::Track;
 
-/// Environments per rayon task: one env step is a few microseconds, so tiny tasks would be mostly
-/// scheduling overhead.
-const MIN_ENVS_PER_TASK: usize = 16;
+/// Environments per rayon task: one env step is a microsecond or two, so tiny tasks would be mostly
+/// scheduling overhead. A multiple of [`LANES`], so only the last task can have a short block.
+const ENVS_PER_TASK: usize = 4 * LANES;
+
+/// Scratch for one block of [`LANES`] environments' batched physics (on the stack of a rayon task).
+#[derive(Default)]
+struct Lanes {
+    state: LaneState,
+    vehicle: LaneVehicle,
+    command: LaneCommand,
+}
+
+impl Lanes {
+    /// Runs the control step of up to [`LANES`] envs with their `actions` (4 per env, from the
+    /// block's first env on); a short block repeats its first env in the unused lanes.
+    #[inline]
+    fn integrate(&mut self, shared: &EnvShared, block: &[Env], actions: &[f32]) {
+        for l in 0..LANES {
+            let (env, a) = if l < block.len() {
+                (&block[l], &actions[4 * l..4 * l + 4])
+            } else {
+                (&block[0], &actions[..4])
+            };
+            self.state.set(l, env.state());
+            self.vehicle.set(l, env.vehicle());
+            self.command.set(l, &env.command(&[a[0], a[1], a[2], a[3]]));
+        }
+        batch::step(
+            &self.vehicle,
+            &shared.cfg.aero,
+            &mut self.state,
+            &self.command,
+            shared.dt,
+            shared.substeps,
+        );
+    }
+}
 
 pub struct VecEnv {
     shared: EnvShared,
@@ -115,47 +150,60 @@ impl VecEnv {
         let frame_chunk = self.frame_chunk();
         let history_output = self.history_output;
         (
-            self.envs.par_iter_mut(),
-            actions.par_chunks(4),
-            self.teacher_obs.par_chunks_mut(TEACHER_OBS_DIM),
-            self.final_teacher_obs.par_chunks_mut(TEACHER_OBS_DIM),
-            self.student_obs.par_chunks_mut(student_chunk),
-            self.corner_frames.par_chunks_mut(frame_chunk),
-            self.rewards.par_iter_mut(),
-            self.terminated.par_iter_mut(),
-            self.truncated.par_iter_mut(),
-            self.finished.par_iter_mut(),
-            self.done.par_iter_mut(),
+            self.envs.par_chunks_mut(ENVS_PER_TASK),
+            actions.par_chunks(4 * ENVS_PER_TASK),
+            self.teacher_obs.par_chunks_mut(TEACHER_OBS_DIM * ENVS_PER_TASK),
+            self.final_teacher_obs.par_chunks_mut(TEACHER_OBS_DIM * ENVS_PER_TASK),
+            self.student_obs.par_chunks_mut(student_chunk * ENVS_PER_TASK),
+            self.corner_frames.par_chunks_mut(frame_chunk * ENVS_PER_TASK),
+            self.rewards.par_chunks_mut(ENVS_PER_TASK),
+            self.terminated.par_chunks_mut(ENVS_PER_TASK),
+            self.truncated.par_chunks_mut(ENVS_PER_TASK),
+            self.finished.par_chunks_mut(ENVS_PER_TASK),
+            self.done.par_chunks_mut(ENVS_PER_TASK),
         )
             .into_par_iter()
-            .with_min_len(MIN_ENVS_PER_TASK)
             .for_each(
-                |(env, a, obs, final_obs, student, frame, reward, term, trunc, finished, done)| {
-                    if *done {
-                        *reward = 0.0;
-                        *term = false;
-                        *trunc = false;
-                        return;
-                    }
-                    let action = [a[0], a[1], a[2], a[3]];
-                    let r = env.step(shared, &action);
-                    *reward = r.reward as f32;
-                    *term = r.terminated;
-                    *trunc = r.truncated;
-                    if r.terminated || r.truncated {
-                        env.write_teacher_obs(final_obs);
-                        *finished = Some(*env.stats());
-                        if auto_reset {
-                            env.reset(shared);
-                        } else {
-                            *done = true;
-                        }
-                    }
-                    env.write_teacher_obs(obs);
-                    if shared.cfg.student_obs {
-                        env.write_corner_frame(frame);
-                        if history_output {
-                            env.write_student_obs(student);
+                |(envs, actions, obs, final_obs, student, frame, reward, term, trunc, finished, done)| {
+                    let mut lanes = Lanes::default();
+                    for (b, block) in envs.chunks_mut(LANES).enumerate() {
+                        let first = b * LANES;
+                        // The physics of the block at once; lanes of finished envs (single-episode mode) and
+                        // the padding of a short last block are integrated too and thrown away.
+                        lanes.integrate(shared, block, &actions[4 * first..]);
+                        for (l, env) in block.iter_mut().enumerate() {
+                            let i = first + l;
+                            if done[i] {
+                                reward[i] = 0.0;
+                                term[i] = false;
+                                trunc[i] = false;
+                                continue;
+                            }
+                            let a = &actions[4 * i..4 * i + 4];
+                            let action = [a[0], a[1], a[2], a[3]];
+                            let r = env.finish_step(shared, &action, lanes.state.get(l));
+                            reward[i] = r.reward as f32;
+                            term[i] = r.terminated;
+                            trunc[i] = r.truncated;
+                            let obs_row = TEACHER_OBS_DIM * i..TEACHER_OBS_DIM * (i + 1);
+                            if r.terminated || r.truncated {
+                                env.write_teacher_obs(&mut final_obs[obs_row.clone()]);
+                                finished[i] = Some(*env.stats());
+                                if auto_reset {
+                                    env.reset(shared);
+                                } else {
+                                    done[i] = true;
+                                }
+                            }
+                            env.write_teacher_obs(&mut obs[obs_row]);
+                            if shared.cfg.student_obs {
+                                env.write_corner_frame(&mut frame[frame_chunk * i..frame_chunk * (i + 1)]);
+                                if history_output {
+                                    env.write_student_obs(
+                                        &mut student[student_chunk * i..student_chunk * (i + 1)],
+                                    );
+                                }
+                            }
                         }
                     }
                 },
