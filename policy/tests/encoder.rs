@@ -22,8 +22,9 @@ fn small() -> EncoderConfig {
 #[test]
 fn default_network_shapes() {
     let cfg = EncoderConfig::compact(96, 64);
-    assert_eq!(cfg.feature_sizes().last(), Some(&(4, 6)));
-    assert_eq!(cfg.flat_dim(), 64 * 4 * 6);
+    assert_eq!(cfg.feature_sizes(), [(16, 24), (16, 24), (8, 12), (4, 6)]);
+    assert_eq!((cfg.stem_channels(), cfg.flat_dim()), (48, 64 * 4 * 6));
+    assert!(EncoderConfig { patch: 5, ..cfg.clone() }.validate().is_err(), "5 does not divide 96×64");
     let enc = FrozenEncoder::random(&cfg, 1, &Device::flex()).unwrap();
     assert_eq!((enc.resolution(), enc.embed_dim(), enc.frame_len()), ((96, 64), 128, 96 * 64 * 3));
     let mut out = vec![0.0; 2 * 128];
@@ -96,6 +97,29 @@ fn a_wrong_resolution_or_version_is_refused_clearly() {
     let mut policy_magic = bytes.clone();
     policy_magic[..8].copy_from_slice(b"BFLYPOL1");
     assert!(FrozenEncoder::from_bytes(&policy_magic, &d).is_err(), "not an encoder file");
+}
+
+/// Space-to-depth puts colour c of the pixel at (dx, dy) in each block into channel
+/// (c·p + dy)·p + dx, at the block's position.
+#[test]
+fn the_stem_rearranges_pixels_into_channels() {
+    let (w, h, p) = (4usize, 2usize, 2usize);
+    // pixel (x, y) has colours (10y + x, 100 + 10y + x, 200 + 10y + x)
+    let frame: Vec<u8> = (0..h)
+        .flat_map(|y| (0..w).flat_map(move |x| (0..3).map(move |c| (100 * c + 10 * y + x) as u8)))
+        .collect();
+    let t = InputNorm::default().to_tensor(&frame, 1, (w, h), p, &Device::flex()).unwrap();
+    assert_eq!(t.dims(), [1, 12, 1, 2]);
+    let v = t.into_data().try_into_vec::<f32>().unwrap();
+    for (c, dy, dx, bx) in [(0usize, 0usize, 0usize, 0usize), (1, 1, 0, 1), (2, 1, 1, 0), (0, 0, 1, 1)] {
+        let ch = (c * p + dy) * p + dx;
+        let (x, y) = (bx * p + dx, dy);
+        // the stem scales by 1/255 (a multiply), so the round trip is exact only to f32 rounding
+        let got = v[ch * 2 + bx] * 255.0;
+        let want = (100 * c + 10 * y + x) as f32;
+        assert!((got - want).abs() < 1e-3, "c{c} dy{dy} dx{dx} bx{bx}: {got} vs {want}");
+    }
+    assert!(InputNorm::default().to_tensor(&frame, 1, (w, h), 3, &Device::flex()).is_err());
 }
 
 #[test]

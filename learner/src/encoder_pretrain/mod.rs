@@ -45,10 +45,12 @@ pub struct PretrainConfig {
     /// threads for rendering the frames
     pub threads: usize,
     pub views: ViewSampling,
-    /// conv channels per layer (`EncoderConfig::compact` when empty); the resolution always
-    /// comes from the render config
+    /// the encoder's architecture (see `policy::EncoderConfig`; default `compact`); the
+    /// resolution always comes from the render config
+    pub patch: usize,
     pub channels: Vec<usize>,
     pub kernels: Vec<usize>,
+    pub strides: Vec<usize>,
     pub embed: usize,
 }
 
@@ -65,8 +67,10 @@ impl Default for PretrainConfig {
             eval_every: 50,
             threads: 2,
             views: ViewSampling::default(),
+            patch: c.patch,
             channels: c.channels,
             kernels: c.kernels,
+            strides: c.strides,
             embed: c.embed,
         }
     }
@@ -78,8 +82,10 @@ impl PretrainConfig {
         EncoderConfig {
             width: render.width as usize,
             height: render.height as usize,
+            patch: self.patch,
             channels: self.channels.clone(),
             kernels: self.kernels.clone(),
+            strides: self.strides.clone(),
             embed: self.embed,
         }
     }
@@ -179,8 +185,8 @@ pub fn pretrain(
             let valid = net.valid();
             let p = LossPoint {
                 step,
-                train: eval_loss(&valid, &norm, &train, &probe, w, h, device)?,
-                heldout: eval_loss(&valid, &norm, &held, &held_idx, w, h, device)?,
+                train: eval_loss(&valid, &norm, &train, &probe, &enc_cfg, device)?,
+                heldout: eval_loss(&valid, &norm, &held, &held_idx, &enc_cfg, device)?,
             };
             on_point(&p);
             curve.push(p);
@@ -192,7 +198,7 @@ pub fn pretrain(
             *i = rng.below(train.len() as u64) as usize;
         }
         gather(&train, &idx, &mut frames, &mut targets);
-        let x = norm.to_tensor(&frames, idx.len(), w, h, &ad)?;
+        let x = norm.to_tensor(&frames, idx.len(), (w, h), enc_cfg.patch, &ad)?;
         let y = Tensor::<2>::from_data(TensorData::new(targets.clone(), [idx.len(), train.target_dim]), &ad);
         let loss = (net.forward(x) - y).square().mean();
         let mut g = loss.backward();
@@ -227,15 +233,14 @@ fn eval_loss(
     norm: &InputNorm,
     set: &FrameSet,
     idx: &[usize],
-    w: usize,
-    h: usize,
+    cfg: &EncoderConfig,
     device: &Device,
 ) -> Result<f64, LearnerError> {
     let (mut frames, mut targets) = (Vec::new(), Vec::new());
     let mut se = 0.0f64;
     for chunk in idx.chunks(EVAL_CHUNK) {
         gather(set, chunk, &mut frames, &mut targets);
-        let x = norm.to_tensor(&frames, chunk.len(), w, h, device)?;
+        let x = norm.to_tensor(&frames, chunk.len(), (cfg.width, cfg.height), cfg.patch, device)?;
         let y = net.forward(x).into_data();
         let y = y.as_slice::<f32>().map_err(|e| LearnerError::Batch(format!("pretrain output: {e:?}")))?;
         se += y.iter().zip(&targets).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();

@@ -13,8 +13,9 @@ fn tiny(frames: usize, steps: usize) -> PretrainConfig {
         lr: 2e-3,
         head_hidden: 32,
         eval_every: steps,
-        channels: vec![8, 16, 16],
-        kernels: vec![5, 3, 3],
+        channels: vec![16, 16, 16],
+        kernels: vec![1, 3, 3],
+        strides: vec![1, 2, 2],
         embed: 32,
         views: ViewSampling { num_envs: 16, ..ViewSampling::default() },
         ..PretrainConfig::default()
@@ -73,5 +74,6 @@ fn bad_configs_name_their_key() {
     let mut c = tiny(8, 1);
     c.views.gates_ahead = 0;
     assert_eq!(key(c), "pretrain.views.gates_ahead");
-    assert_eq!(key(PretrainConfig { kernels: vec![4, 3, 3], ..tiny(8, 1) }), "encoder.kernels");
+    assert_eq!(key(PretrainConfig { kernels: vec![1, 4, 3], ..tiny(8, 1) }), "encoder.kernels");
+    assert_eq!(key(PretrainConfig { patch: 5, ..tiny(8, 1) }), "encoder.patch");
 }

@@ -157,7 +157,7 @@ impl FrameEncoder for FrozenEncoder {
         PolicyError::check_len("embeddings", n * e, out.len())?;
         for (src, dst) in frames.chunks(MAX_CHUNK * f).zip(out.chunks_mut(MAX_CHUNK * e)) {
             let m = src.len() / f;
-            let x = self.norm.to_tensor(src, m, w, h, &self.device)?;
+            let x = self.norm.to_tensor(src, m, (w, h), self.config.patch, &self.device)?;
             let y = self.encoder.forward(x).into_data();
             let y = y.as_slice::<f32>().map_err(|err| PolicyError::Format(format!("embedding: {err:?}")))?;
             dst.copy_from_slice(y);

@@ -57,30 +57,44 @@ impl InputNorm {
         }
     }
 
-    /// `n` HWC RGB8 frames of `width × height` → `[n, 3, height, width]` normalised floats.
+    /// `n` HWC RGB8 frames of `width × height` → normalised floats, space-to-depth by `patch`:
+    /// `[n, 3·patch², height/patch, width/patch]`, where channel `(c·patch + dy)·patch + dx` holds
+    /// colour `c` of the pixel at offset (dx, dy) inside each block (`patch = 1`: plain NCHW).
     pub fn to_tensor(
         &self,
         frames: &[u8],
         n: usize,
-        width: usize,
-        height: usize,
+        (width, height): (usize, usize),
+        patch: usize,
         device: &Device,
     ) -> Result<Tensor<4>, PolicyError> {
         let plane = width * height;
         PolicyError::check_len("frames", n * plane * 3, frames.len())?;
+        if patch == 0 || width % patch != 0 || height % patch != 0 {
+            return Err(PolicyError::Config {
+                key: "encoder.patch",
+                reason: format!("{patch} does not divide {width}×{height}"),
+            });
+        }
+        let (wp, hp) = (width / patch, height / patch);
+        let block = wp * hp;
         // Scale and shift folded into one multiply-add per byte.
         let scale: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * self.std[c]));
         let shift: [f32; 3] = std::array::from_fn(|c| -self.mean[c] / self.std[c]);
         let mut x = vec![0.0f32; n * 3 * plane];
         for (src, dst) in frames.chunks_exact(plane * 3).zip(x.chunks_exact_mut(plane * 3)) {
-            let (r, rest) = dst.split_at_mut(plane);
-            let (g, b) = rest.split_at_mut(plane);
-            for (i, px) in src.chunks_exact(3).enumerate() {
-                r[i] = px[0] as f32 * scale[0] + shift[0];
-                g[i] = px[1] as f32 * scale[1] + shift[1];
-                b[i] = px[2] as f32 * scale[2] + shift[2];
+            for (y, row) in src.chunks_exact(width * 3).enumerate() {
+                let (by, dy) = (y / patch, y % patch);
+                for (xi, px) in row.chunks_exact(3).enumerate() {
+                    let (bx, dx) = (xi / patch, xi % patch);
+                    let at = by * wp + bx;
+                    for c in 0..3 {
+                        let ch = (c * patch + dy) * patch + dx;
+                        dst[ch * block + at] = px[c] as f32 * scale[c] + shift[c];
+                    }
+                }
             }
         }
-        Ok(Tensor::from_data(TensorData::new(x, [n, 3, height, width]), device))
+        Ok(Tensor::from_data(TensorData::new(x, [n, 3 * patch * patch, hp, wp]), device))
     }
 }
