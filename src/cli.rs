@@ -36,6 +36,9 @@ pub enum Command {
     /// Teacher → imitation (BC / DAgger) → RL (ours, PIRLNav, vanilla, scratch) in one process,
     /// into a run directory with metrics, checkpoints, an evaluation table and SVG curves.
     Pipeline(crate::commands::pipeline::PipelineArgs),
+    /// Split one student budget between imitation and RL at several fractions (paper Fig. 5,
+    /// right): one pipeline run per fraction, then sweep.csv and sweep.svg.
+    Sweep(crate::commands::sweep::SweepArgs),
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]

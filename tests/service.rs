@@ -1,13 +1,19 @@
 //! The distributed service as real processes on loopback: `bootfly train` with 2 actors meets the
 //! budget exactly and leaves a readable MCAP file; an actor killed with SIGKILL mid-run does not
 //! change the count; a learner killed and restarted resumes from its checkpoint; bad configs and
-//! unsafe binds exit 64. Everything waits by polling with deadlines.
+//! unsafe binds exit 64; a three-phase plan (teacher → DAgger → adaptive fine-tuning) runs to each
+//! phase's budget with α from the coordinator's evaluations. Everything waits by polling with
+//! deadlines.
+
+mod support;
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
 
-const BIN: &str = env!("CARGO_BIN_EXE_bootfly");
+use support::{
+    BIN, Kill, accepted_in, log_of, poll, spawn, start_coordinator, start_learner, temp_dir, wait_exit,
+};
 
 /// 16 envs × 32 steps per update; actors bring 8 envs each.
 fn tiny_config(dir: &Path, total_steps: u64) -> PathBuf {
@@ -42,61 +48,6 @@ max_steps = 120
     let p = dir.join("tiny.toml");
     std::fs::write(&p, text).unwrap();
     p
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("bootfly-svc-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-struct Kill(Vec<Child>);
-
-impl Drop for Kill {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn spawn(args: &[&str], log: &Path) -> Child {
-    let f = std::fs::File::create(log).unwrap();
-    Command::new(BIN)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(f.try_clone().unwrap())
-        .stderr(f)
-        .spawn()
-        .unwrap()
-}
-
-/// Polls `f` until it returns Some or `within` passes.
-fn poll<T>(within: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
-    let deadline = Instant::now() + within;
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        assert!(Instant::now() < deadline, "timed out after {within:?} waiting for {what}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn wait_exit(c: &mut Child, within: Duration, what: &str) -> std::process::ExitStatus {
-    poll(within, what, || c.try_wait().unwrap())
-}
-
-fn accepted_in(learner_dir: &Path) -> Option<u64> {
-    let s = std::fs::read_to_string(learner_dir.join("checkpoint/service.json")).ok()?;
-    let v: serde_json::Value = serde_json::from_str(&s).ok()?;
-    v["accepted"].as_u64()
-}
-
-fn log_of(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_default()
 }
 
 #[test]
@@ -153,51 +104,6 @@ fn train_with_two_actors_meets_the_budget_exactly_and_writes_mcap() {
         let got = topics.get(topic).unwrap_or_else(|| panic!("no {topic} in {:?}", topics.keys()));
         assert_eq!(got, &(schema.to_string(), "jsonschema".to_string()), "{topic}");
     }
-}
-
-fn start_coordinator(dir: &Path, cfg: &Path, learner: &str) -> (Child, String) {
-    let s = |p: &Path| p.to_str().unwrap().to_string();
-    let caddr = dir.join("coordinator.addr");
-    let c = spawn(
-        &[
-            "coordinator",
-            "--config",
-            &s(cfg),
-            "--learner",
-            learner,
-            "--listen",
-            "127.0.0.1:0",
-            "--run-dir",
-            &s(dir),
-            "--addr-file",
-            &s(&caddr),
-        ],
-        &dir.join("coordinator.log"),
-    );
-    let addr = poll(Duration::from_secs(30), "coordinator address", || std::fs::read_to_string(&caddr).ok());
-    (c, addr)
-}
-
-fn start_learner(dir: &Path, cfg: &Path, listen: &str) -> (Child, String) {
-    let s = |p: &Path| p.to_str().unwrap().to_string();
-    let laddr = dir.join("learner.addr");
-    let _ = std::fs::remove_file(&laddr);
-    let c = spawn(
-        &[
-            "learner",
-            "--config",
-            &s(cfg),
-            "--listen",
-            listen,
-            "--run-dir",
-            &s(&dir.join("learner")),
-            "--addr-file",
-            &s(&laddr),
-        ],
-        &dir.join(format!("learner-{}.log", listen.replace(':', "_"))),
-    );
-    let addr = poll(Duration::from_secs(30), "learner address", || std::fs::read_to_string(&laddr).ok());
-    (c, addr)
 }
 
 #[test]
@@ -286,4 +192,93 @@ fn a_non_loopback_bind_without_a_token_is_refused() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(64), "{stderr}");
     assert!(stderr.contains("listen") && stderr.contains("token"), "{stderr}");
+}
+
+#[test]
+fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
+    let dir = temp_dir("three-phase");
+    let cfg = tiny_config(&dir, 2048);
+    // Tiny phases of the default corner student: the point is the plumbing, not the skill.
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[plan]\n", "[plan]\nil = \"dagger\"\nrl = \"ours\"\n")
+        .replace("[service]\n", "[service]\nil_rollout_steps = 32\n")
+        + "
+[il]
+total_steps = 2048
+num_envs = 16
+rounds = 2
+epochs = 1.0
+batch_size = 256
+norm_samples = 512
+[il.eval]
+trials = 0
+[rl]
+total_steps = 2048
+num_envs = 16
+rollout_steps = 32
+[rl.adaptive]
+interval = 1
+[rl.eval]
+trials = 2
+max_laps = 1
+max_steps = 120
+";
+    std::fs::write(&cfg, text).unwrap();
+    let run = dir.join("run");
+    let args =
+        ["train", "--config", cfg.to_str().unwrap(), "--actors", "2", "--run-dir", run.to_str().unwrap()];
+    let mut c = Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let _kill = Kill(vec![]);
+    let status = wait_exit(&mut c, Duration::from_secs(240), "bootfly train");
+    let out = c.wait_with_output().unwrap();
+    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let log = strip_ansi(&log_of(&run.join("coordinator.log")));
+    assert!(status.success(), "{text}\n{log}");
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let phases: Vec<(String, String, u64, u64)> = summary["phases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let s = |k: &str| p[k].as_str().unwrap().to_string();
+            (
+                s("phase"),
+                s("algorithm"),
+                p["accepted_samples"].as_u64().unwrap(),
+                p["budget_samples"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    let want = [("teacher", "ppo", 2048), ("il", "dagger", 2048), ("rl", "ours", 2048)];
+    assert_eq!(phases.len(), 3, "{summary}");
+    for ((phase, algo, accepted, budget), (wp, wa, wb)) in phases.iter().zip(want) {
+        assert_eq!((phase.as_str(), algo.as_str(), *budget), (wp, wa, wb), "{summary}");
+        assert_eq!(accepted, budget, "{phase}: {summary}");
+    }
+    for f in ["learner/policy.bin", "learner/il/student.bin", "learner/rl/policy.bin"] {
+        assert!(run.join(f).is_file(), "no {f}");
+    }
+    // Each phase ends with the coordinator's evaluation, and Algorithm 1's α comes from it.
+    for phase in ["teacher", "il", "rl"] {
+        assert!(log.contains(&format!("phase done phase=\"{phase}\"")), "{log}");
+    }
+    assert!(log.contains("sent alpha"), "{log}");
+    assert!(log.contains("run finished: 6144/6144 samples"), "{log}");
+}
+
+/// The log without terminal colour codes (`ESC [ … m`).
+fn strip_ansi(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut chars = s.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            chars.by_ref().take_while(|&c| c != 'm').for_each(drop);
+        } else {
+            out.push(c);
+        }
+    }
+    out
 }

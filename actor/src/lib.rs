@@ -18,5 +18,5 @@ mod run;
 
 pub use backoff::Backoff;
 pub use error::ActorError;
-pub use rollout::{Worker, to_batch_data};
+pub use rollout::{MixedEnvs, Snapshot, Worker, to_batch_data, to_frame_batch};
 pub use run::{ActorOptions, ActorSummary, run};

@@ -2,15 +2,19 @@
 
 use std::future::Future;
 use std::sync::Arc;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use policy::Policy;
 use policy::burn::tensor::Device;
+use proto::Phase;
 use proto::v1::actor_service_client::ActorServiceClient;
 use proto::v1::policy_service_client::PolicyServiceClient;
 use proto::v1::transition_service_client::TransitionServiceClient;
-use proto::v1::{HeartbeatAction, HeartbeatRequest, RegisterRequest, RegisterResponse, WatchPolicyRequest};
+use proto::v1::{
+    Assignment, HeartbeatAction, HeartbeatRequest, RegisterRequest, RegisterResponse, WatchPolicyRequest,
+};
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tonic::Code;
@@ -18,7 +22,7 @@ use transport::{AuthChannel, AuthToken, ClientConfig};
 
 use crate::backoff::Backoff;
 use crate::error::ActorError;
-use crate::rollout::Worker;
+use crate::rollout::{Snapshot, Worker};
 
 /// How to reach the coordinator, and who this actor is.
 #[derive(Clone, Debug)]
@@ -41,6 +45,7 @@ pub struct ActorSummary {
 
 const STOP: u8 = 1;
 const REGISTER_AGAIN: u8 = 2;
+const REASSIGN: u8 = 3;
 
 /// Shared with the heartbeat task.
 #[derive(Default)]
@@ -49,6 +54,9 @@ struct Shared {
     policy_version: AtomicU64,
     samples_sent: AtomicU64,
     batches_sent: AtomicU64,
+    assignment_id: AtomicU64,
+    /// The coordinator's new assignment (phase switch), taken by the rollout loop.
+    reassigned: Mutex<Option<Assignment>>,
 }
 
 fn uri(addr: &str) -> String {
@@ -106,7 +114,6 @@ fn spawn_heartbeats(
     coord: AuthChannel,
     cfg: ClientConfig,
     actor_id: u64,
-    assignment_id: u64,
     every: Duration,
     shared: Arc<Shared>,
 ) -> JoinHandle<()> {
@@ -119,7 +126,7 @@ fn spawn_heartbeats(
             let samples = shared.samples_sent.load(Ordering::Relaxed);
             let req = HeartbeatRequest {
                 actor_id,
-                assignment_id,
+                assignment_id: shared.assignment_id.load(Ordering::Relaxed),
                 policy_version: shared.policy_version.load(Ordering::Relaxed),
                 samples_sent: samples,
                 batches_sent: shared.batches_sent.load(Ordering::Relaxed),
@@ -127,8 +134,16 @@ fn spawn_heartbeats(
             };
             // An unreachable coordinator is not fatal: keep rolling out, keep trying.
             let Ok(r) = client.heartbeat(cfg.unary(req)).await else { continue };
-            match r.into_inner().action() {
+            let r = r.into_inner();
+            match r.action() {
                 HeartbeatAction::Stop => shared.signal.store(STOP, Ordering::Release),
+                HeartbeatAction::Reassign if r.assignment.is_some() => {
+                    shared
+                        .assignment_id
+                        .store(r.assignment.as_ref().map_or(0, |a| a.assignment_id), Ordering::Relaxed);
+                    *shared.reassigned.lock().unwrap_or_else(|p| p.into_inner()) = r.assignment;
+                    shared.signal.store(REASSIGN, Ordering::Release);
+                }
                 HeartbeatAction::RegisterAgain | HeartbeatAction::Reassign => {
                     shared.signal.store(REGISTER_AGAIN, Ordering::Release)
                 }
@@ -138,8 +153,26 @@ fn spawn_heartbeats(
     })
 }
 
+/// A snapshot's weights (and, in phase IL, the teacher's) decoded.
+fn decode(snap: &proto::v1::PolicySnapshot, device: &Device) -> Result<Snapshot, String> {
+    let phase = Phase::from_wire("phase", snap.phase).map_err(|e| e.to_string())?;
+    let policy = Policy::from_bytes(&snap.weights, device).map_err(|e| e.to_string())?;
+    let teacher = if snap.teacher_weights.is_empty() {
+        None
+    } else {
+        Some(Arc::new(Policy::from_bytes(&snap.teacher_weights, device).map_err(|e| e.to_string())?))
+    };
+    Ok(Snapshot {
+        version: snap.version,
+        phase,
+        policy: Arc::new(policy),
+        teacher,
+        beta: snap.teacher_execute_prob,
+    })
+}
+
 /// Follows `WatchPolicy`, reconnecting with backoff; publishes each decoded policy.
-fn spawn_policy_watch(learner: AuthChannel, tx: watch::Sender<Option<(u64, Arc<Policy>)>>) -> JoinHandle<()> {
+fn spawn_policy_watch(learner: AuthChannel, tx: watch::Sender<Option<Snapshot>>) -> JoinHandle<()> {
     tokio::spawn(async move {
         let mut client = PolicyServiceClient::new(learner).max_decoding_message_size(64 << 20);
         let mut backoff =
@@ -156,9 +189,9 @@ fn spawn_policy_watch(learner: AuthChannel, tx: watch::Sender<Option<(u64, Arc<P
                         if snap.unchanged {
                             continue;
                         }
-                        match Policy::from_bytes(&snap.weights, &device) {
-                            Ok(p) => {
-                                tx.send_replace(Some((snap.version, Arc::new(p))));
+                        match decode(&snap, &device) {
+                            Ok(s) => {
+                                tx.send_replace(Some(s));
                             }
                             Err(e) => {
                                 tracing::warn!(version = snap.version, error = %e, "undecodable policy")
@@ -197,15 +230,9 @@ async fn serve_assignment(
 ) -> Result<bool, ActorError> {
     let assignment = reg.assignment.clone().unwrap_or_default();
     let shared = Arc::new(Shared::default());
+    shared.assignment_id.store(assignment.assignment_id, Ordering::Relaxed);
     let every = Duration::from_millis(u64::from(reg.heartbeat_interval_ms.max(50)));
-    let hb = spawn_heartbeats(
-        coord.clone(),
-        opts.client.clone(),
-        reg.actor_id,
-        assignment.assignment_id,
-        every,
-        shared.clone(),
-    );
+    let hb = spawn_heartbeats(coord.clone(), opts.client.clone(), reg.actor_id, every, shared.clone());
     let learner =
         transport::client::connect_lazy(&uri(&reg.learner_addr), &opts.client, opts.token.as_ref())?;
     let (ptx, mut prx) = watch::channel(None);
@@ -220,18 +247,29 @@ async fn serve_assignment(
         match shared.signal.load(Ordering::Acquire) {
             STOP => return Ok(true),
             REGISTER_AGAIN => return Ok(false),
+            REASSIGN => {
+                shared.signal.store(0, Ordering::Release);
+                let next = shared.reassigned.lock().unwrap_or_else(|p| p.into_inner()).take();
+                if let Some(a) = next {
+                    tracing::info!(phase = a.phase, assignment = a.assignment_id, "reassigned");
+                    worker = Some(Worker::new(reg.actor_id, &a)?);
+                }
+                continue;
+            }
             _ => {}
         }
         let current = prx.borrow_and_update().clone();
-        let Some((version, policy)) = current else {
-            // Wait for the first policy, but keep an eye on the heartbeat's signal.
+        let phase = worker.as_ref().map(|w| w.phase);
+        // Wait for a policy of this assignment's phase (after a phase switch the learner
+        // publishes the new phase's policy shortly), but keep an eye on the heartbeat's signal.
+        let Some(snap) = current.filter(|s| Some(s.phase) == phase) else {
             let _ = tokio::time::timeout(Duration::from_millis(200), prx.changed()).await;
             continue;
         };
-        shared.policy_version.store(version, Ordering::Relaxed);
+        shared.policy_version.store(snap.version, Ordering::Relaxed);
         let mut w = worker.take().expect("worker is put back after every rollout");
         let (w, batch) = tokio::task::spawn_blocking(move || {
-            let b = w.rollout(&policy, version);
+            let b = w.rollout(&snap);
             (w, b)
         })
         .await

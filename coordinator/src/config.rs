@@ -1,23 +1,46 @@
 //! The run config: one TOML file read by the coordinator, the learner and `bootfly train`.
 
+use std::path::PathBuf;
+
 use learner::TeacherConfig;
-use learner::service::LearnerServiceConfig;
+use learner::finetune::{FinetuneConfig, RlMethod};
+use learner::imitation::{IlMethod, ImitationConfig};
+use learner::service::{LearnerServiceConfig, ServicePlan};
+use policy::ActorConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::error::CoordinatorError;
 
-/// Evaluation schedule of the plan.
+/// The plan: which phases run, and the evaluation schedule. Without `il` and `rl` a run is
+/// Phase I only (the teacher).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlanConfig {
     pub name: String,
-    /// Evaluate the current policy every this many accepted samples (0: only at phase ends).
+    /// Evaluate the current policy every this many accepted samples of a phase (0: only at
+    /// phase ends).
     pub eval_every_samples: u64,
+    /// Phase I loads this trained teacher (`policy.bin`) instead of training one.
+    pub teacher_path: Option<PathBuf>,
+    /// Phase II: `bc` or `dagger` (settings in `[il]`, the pipeline's imitation config).
+    pub il: Option<IlMethod>,
+    /// Phase III: `ours`, `vanilla`, `pirlnav` or `scratch` (settings in `[rl]`, the pipeline's
+    /// fine-tuning config).
+    pub rl: Option<RlMethod>,
+    /// H, the student's history length (`[student]` must take H corner frames).
+    pub history: usize,
 }
 
 impl Default for PlanConfig {
     fn default() -> Self {
-        Self { name: "run".into(), eval_every_samples: 0 }
+        Self {
+            name: "run".into(),
+            eval_every_samples: 0,
+            teacher_path: None,
+            il: None,
+            rl: None,
+            history: 32,
+        }
     }
 }
 
@@ -32,22 +55,49 @@ pub struct ServiceSection {
     pub lease_ms: u32,
     /// How often the coordinator polls the learner and snapshots the status.
     pub poll_ms: u64,
+    /// T of the actors' imitation batches (a DAgger round's last batch is cut to its budget).
+    pub il_rollout_steps: usize,
 }
 
 impl Default for ServiceSection {
     fn default() -> Self {
-        Self { actor_envs: 0, heartbeat_interval_ms: 500, lease_ms: 3000, poll_ms: 200 }
+        Self { actor_envs: 0, heartbeat_interval_ms: 500, lease_ms: 3000, poll_ms: 200, il_rollout_steps: 64 }
     }
 }
 
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RunConfig {
     pub plan: PlanConfig,
     pub service: ServiceSection,
     pub learner: LearnerServiceConfig,
-    /// Phase I. (Phases II/III will add `[imitation]` and `[finetune]` sections.)
+    /// Phase I, and the env (`teacher.env`) and seed of every phase.
     pub teacher: TeacherConfig,
+    /// The student's architecture (phases II and III).
+    pub student: ActorConfig,
+    /// Phase II settings (used when `plan.il` is set; its `method` follows `plan.il`).
+    pub il: ImitationConfig,
+    /// Phase III settings (used when `plan.rl` is set).
+    pub rl: FinetuneConfig,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            plan: PlanConfig::default(),
+            service: ServiceSection::default(),
+            learner: LearnerServiceConfig::default(),
+            teacher: TeacherConfig::default(),
+            student: ActorConfig::student_corners(PlanConfig::default().history),
+            il: ImitationConfig::default(),
+            rl: FinetuneConfig::default(),
+        }
+    }
+}
+
+/// The first phase that runs: the teacher, unless it is loaded.
+pub fn first_phase(cfg: &RunConfig) -> proto::v1::Phase {
+    cfg.phases().first().map_or(proto::v1::Phase::Teacher, |p| p.phase())
 }
 
 fn bad(key: &str, reason: impl Into<String>) -> CoordinatorError {
@@ -65,18 +115,74 @@ impl RunConfig {
         Ok(cfg)
     }
 
+    /// What the learner runs, in order.
+    pub fn service_plan(&self) -> ServicePlan {
+        ServicePlan {
+            teacher: self.teacher.clone(),
+            teacher_path: self.plan.teacher_path.clone(),
+            history: self.plan.history,
+            student: self.student.clone(),
+            il: self.plan.il.map(|m| ImitationConfig { method: m, ..self.il.clone() }),
+            il_rollout_steps: self.service.il_rollout_steps,
+            rl: self.plan.rl.map(|m| (m, self.rl.clone())),
+        }
+    }
+
+    /// The phases that run, in order, with their budgets (nothing accepted yet).
+    pub fn phases(&self) -> Vec<proto::v1::PhaseProgress> {
+        if self.is_multi_phase() {
+            self.service_plan().phases()
+        } else {
+            let p = proto::v1::PhaseProgress {
+                phase: proto::v1::Phase::Teacher.into(),
+                algorithm: "ppo".into(),
+                accepted_samples: 0,
+                budget_samples: self.teacher.total_steps,
+            };
+            vec![p]
+        }
+    }
+
+    /// Whether the run has phases after the teacher (served by `learner::service::run_plan`).
+    pub fn is_multi_phase(&self) -> bool {
+        self.plan.il.is_some() || self.plan.rl.is_some()
+    }
+
     pub fn validate(&self) -> Result<(), CoordinatorError> {
-        learner::service::validate_for_service(&self.teacher).map_err(|e| match e {
+        // Keys of the learner crate's errors are relative to their section (`il.rounds`,
+        // `rl.adaptive`, `student`, `teacher.total_steps` or a bare teacher key).
+        let keyed = |e: learner::LearnerError, section: &str| match e {
             learner::LearnerError::Config { key, reason } => {
-                let key =
-                    if key.starts_with("teacher.") { key.to_string() } else { format!("teacher.{key}") };
+                let known = ["teacher", "il.", "rl.", "student", "plan.", "service."];
+                let key = if known.iter().any(|k| key.starts_with(k)) {
+                    key.to_string()
+                } else {
+                    format!("{section}.{key}")
+                };
                 bad(&key, reason)
             }
-            other => bad("teacher", other.to_string()),
-        })?;
+            other => bad(section, other.to_string()),
+        };
+        if self.plan.teacher_path.is_none() {
+            learner::service::validate_for_service(&self.teacher).map_err(|e| keyed(e, "teacher"))?;
+        }
+        if self.is_multi_phase() {
+            self.service_plan().validate().map_err(|e| keyed(e, "rl"))?;
+        } else if self.plan.teacher_path.is_some() {
+            return Err(bad("plan.teacher_path", "a loaded teacher needs a later phase (plan.il)"));
+        }
         let e = self.actor_envs();
-        if e == 0 || e > self.teacher.num_envs {
-            return Err(bad("service.actor_envs", format!("must be in 1..={}", self.teacher.num_envs)));
+        let mut widths = vec![("teacher.num_envs", self.teacher.num_envs)];
+        if self.plan.il.is_some() {
+            widths.push(("il.num_envs", self.il.num_envs));
+        }
+        if self.plan.rl.is_some() {
+            widths.push(("rl.num_envs", self.rl.num_envs));
+        }
+        for (key, n) in widths {
+            if e == 0 || e > n {
+                return Err(bad("service.actor_envs", format!("must be in 1..={n} ({key})")));
+            }
         }
         if self.service.lease_ms <= self.service.heartbeat_interval_ms {
             return Err(bad("service.lease_ms", "must exceed service.heartbeat_interval_ms"));

@@ -16,12 +16,13 @@
 
 mod config;
 mod error;
+mod eval;
 mod mcap_log;
 mod registry;
 pub mod run;
 mod service;
 
-pub use config::{PlanConfig, RunConfig, ServiceSection};
+pub use config::{PlanConfig, RunConfig, ServiceSection, first_phase};
 pub use error::CoordinatorError;
 pub use mcap_log::RunLog;
 pub use registry::Registry;

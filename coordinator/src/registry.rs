@@ -59,6 +59,13 @@ impl Registry {
         true
     }
 
+    /// Records a new assignment of a known actor (phase switch).
+    pub fn reassign(&mut self, id: u64, assignment_id: u64) {
+        if let Some(e) = self.actors.get_mut(&id) {
+            e.assignment_id = assignment_id;
+        }
+    }
+
     /// Forgets actors whose lease expired; returns their ids.
     pub fn reap(&mut self, now: Instant) -> Vec<u64> {
         let dead: Vec<u64> = self

@@ -1,18 +1,24 @@
-//! The coordinator's loop: serve actors and status, poll the learner, evaluate, log, finish.
+//! The coordinator's loop: serve actors and status, poll the learner, evaluate, log, switch
+//! phases, finish.
+//!
+//! Phases follow the plan (teacher → il → rl, as configured). When the learner reports a phase's
+//! budget met it has published the phase's final policy and waits: the coordinator evaluates it,
+//! reassigns the actors to the next phase and tells the learner to start it. In the RL phase
+//! with Algorithm 1 the learner asks for α: the coordinator evaluates the requested version
+//! (the first request gives r_init, the IL student's return) and answers with
+//! α = `AdaptiveState::ratio` (the in-process code's guard for r_init ≤ 0).
 
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use learner::ActorInput;
-use policy::Policy;
-use policy::burn::tensor::Device;
+use learner::finetune::AdaptiveState;
 use proto::v1::learner_service_client::LearnerServiceClient;
 use proto::v1::policy_service_client::PolicyServiceClient;
 use proto::v1::transition_service_client::TransitionServiceClient;
 use proto::v1::{
-    ControlRequest, Evaluation, GetIngestStatsRequest, GetPolicyRequest, GetProgressRequest, LearnerProgress,
+    ControlRequest, Evaluation, GetIngestStatsRequest, GetProgressRequest, LearnerProgress,
     LearnerThroughput, Phase, PhaseProgress, RunStatus,
 };
 use serde_json::json;
@@ -21,6 +27,7 @@ use transport::{AuthChannel, AuthToken, ClientConfig, GrpcServer, ServerConfig};
 
 use crate::config::RunConfig;
 use crate::error::CoordinatorError;
+use crate::eval::{eval_json, evaluate, phase_name};
 use crate::mcap_log::{CONFIG_SCHEMA, EVAL_SCHEMA, RunLog, SCALAR_SCHEMA, STATUS_SCHEMA};
 use crate::service::CoordinatorService;
 
@@ -35,14 +42,17 @@ pub struct CoordinatorOptions {
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunOutcome {
+    /// Over all phases.
     pub accepted_samples: u64,
     pub budget_samples: u64,
+    /// Per phase, in plan order.
+    pub phases: Vec<PhaseProgress>,
     pub evaluations: Vec<Evaluation>,
     pub dead_actors: u64,
     pub mcap: PathBuf,
 }
 
-fn unix_ms() -> u64 {
+pub(crate) fn unix_ms() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis() as u64)
 }
 
@@ -57,58 +67,33 @@ struct Clients {
     cfg: ClientConfig,
 }
 
-/// Evaluates the learner's current policy with the run's protocol (off the async runtime).
-async fn evaluate(cfg: &RunConfig, c: &mut Clients, at_samples: u64) -> Result<Evaluation, CoordinatorError> {
-    let snap = c.policy.get_policy(c.cfg.unary(GetPolicyRequest { known_version: None })).await;
-    let snap = snap.map_err(|s| CoordinatorError::LearnerRpc(s.to_string()))?.into_inner();
-    let t = cfg.teacher.clone();
-    let report = tokio::task::spawn_blocking(move || -> Result<sim::EvalReport, CoordinatorError> {
-        let policy =
-            Policy::from_bytes(&snap.weights, &Device::flex()).map_err(learner::LearnerError::from)?;
-        let mut env = t.env.clone();
-        env.student_obs = false;
-        let track = sim::Track::builtin(&env.track).map_err(|e| learner::LearnerError::Sim(e.to_string()))?;
-        Ok(learner::evaluate_policy(&policy, ActorInput::Teacher, &env, track, &t.eval)?)
-    })
-    .await
-    .map_err(|e| CoordinatorError::LearnerRpc(format!("evaluation task: {e}")))??;
-    Ok(Evaluation {
-        phase: Phase::Teacher.into(),
-        policy_version: snap.version,
-        at_samples,
-        episodes: report.trials as u32,
-        success_rate: report.success_rate,
-        mean_gate_error: report.mean_gate_error.unwrap_or(f64::NAN),
-        mean_lap_time: report.lap_time.unwrap_or(f64::NAN),
-        mean_return: report.mean_return,
-        unix_time_ms: unix_ms(),
-    })
-}
-
-fn eval_json(e: &Evaluation) -> serde_json::Value {
-    let finite = |x: f64| if x.is_finite() { json!(x) } else { serde_json::Value::Null };
-    json!({
-        "phase": "teacher", "policy_version": e.policy_version, "at_samples": e.at_samples,
-        "episodes": e.episodes, "success_rate": e.success_rate, "mean_gate_error": finite(e.mean_gate_error),
-        "mean_lap_time": finite(e.mean_lap_time), "mean_return": e.mean_return,
-    })
+/// The status phases: the plan's, with the learner's counts (finished phases at their count,
+/// the current one live).
+fn phase_rows(plan: &[PhaseProgress], p: &LearnerProgress, done: &[(i32, u64)]) -> Vec<PhaseProgress> {
+    plan.iter()
+        .map(|q| {
+            let accepted = if q.phase == p.phase {
+                p.accepted_samples
+            } else {
+                done.iter().find(|d| d.0 == q.phase).map_or(0, |d| d.1)
+            };
+            PhaseProgress { accepted_samples: accepted, ..q.clone() }
+        })
+        .collect()
 }
 
 fn build_status(
     run_id: &str,
+    plan: &[PhaseProgress],
     p: &LearnerProgress,
+    done: &[(i32, u64)],
     last_eval: Option<&Evaluation>,
     finished: bool,
 ) -> RunStatus {
     RunStatus {
         run_id: run_id.to_string(),
-        phase: Phase::Teacher.into(),
-        phases: vec![PhaseProgress {
-            phase: Phase::Teacher.into(),
-            algorithm: "ppo".into(),
-            accepted_samples: p.accepted_samples,
-            budget_samples: p.budget_samples,
-        }],
+        phase: if p.phase == 0 { plan.first().map_or(0, |q| q.phase) } else { p.phase },
+        phases: phase_rows(plan, p, done),
         policy_version: p.policy_version,
         alpha: p.alpha,
         lr_actor: p.lr_actor,
@@ -143,11 +128,11 @@ pub async fn run(
     log.write("/config", CONFIG_SCHEMA, &serde_json::to_value(&cfg).unwrap_or_default())?;
 
     let run_id = format!("{}-{}", cfg.plan.name, unix_ms());
-    let empty = LearnerProgress { budget_samples: cfg.teacher.total_steps, ..LearnerProgress::default() };
+    let plan = cfg.phases();
     let svc = CoordinatorService::new(
         cfg.clone(),
         opts.learner_addr.clone(),
-        build_status(&run_id, &empty, None, false),
+        build_status(&run_id, &plan, &LearnerProgress::default(), &[], None, false),
     );
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let server = GrpcServer::new(ServerConfig::default(), opts.token.clone())
@@ -164,102 +149,210 @@ pub async fn run(
         ingest: TransitionServiceClient::new(ch),
         cfg: opts.client.clone(),
     };
-    let result = drive(&cfg, &svc, &mut c, &mut log, &run_id, shutdown).await;
+    let mut d = Driver {
+        cfg: &cfg,
+        svc: &svc,
+        log: &mut log,
+        run_id: &run_id,
+        plan: plan.clone(),
+        done: Vec::new(),
+        evals: Vec::new(),
+        cursor: 0,
+        next_eval: Vec::new(),
+        r_init: None,
+        answered: None,
+    };
+    let result = d.drive(&mut c, shutdown).await;
+    let done = std::mem::take(&mut d.done);
     // Actors see STOP on their next heartbeat; give them that long before the server goes.
     let deadline = Instant::now() + Duration::from_millis(u64::from(cfg.service.heartbeat_interval_ms) * 3);
     while !svc.registry().is_empty() && Instant::now() < deadline && result.is_ok() {
         tokio::time::sleep(Duration::from_millis(20)).await;
         svc.registry().reap(Instant::now());
     }
-    let _ = c.learner.control(c.cfg.unary(ControlRequest { alpha: None, stop: true })).await;
+    let _ = c.learner.control(c.cfg.unary(ControlRequest { stop: true, ..ControlRequest::default() })).await;
     let _ = stop_tx.send(());
     let _ = serving.await;
     log.finish()?;
-    let (accepted, evaluations) = result?;
+    let evaluations = result?;
+    let phases = phase_rows(&plan, &LearnerProgress::default(), &done);
     Ok(RunOutcome {
-        accepted_samples: accepted,
-        budget_samples: cfg.teacher.total_steps,
+        accepted_samples: phases.iter().map(|p| p.accepted_samples).sum(),
+        budget_samples: phases.iter().map(|p| p.budget_samples).sum(),
+        phases,
         evaluations,
         dead_actors: svc.registry().dead,
         mcap: mcap_path,
     })
 }
 
-/// Polls until the learner reports the phase done, then runs the final evaluation.
-async fn drive(
-    cfg: &RunConfig,
-    svc: &CoordinatorService,
-    c: &mut Clients,
-    log: &mut RunLog,
-    run_id: &str,
-    shutdown: impl Future<Output = ()>,
-) -> Result<(u64, Vec<Evaluation>), CoordinatorError> {
-    tokio::pin!(shutdown);
-    let poll = Duration::from_millis(cfg.service.poll_ms.max(10));
-    let every = cfg.plan.eval_every_samples;
-    let mut next_eval = if every > 0 { every } else { u64::MAX };
-    let mut last_iter = 0;
-    let mut evals: Vec<Evaluation> = Vec::new();
-    loop {
-        tokio::select! {
-            () = tokio::time::sleep(poll) => {}
-            () = &mut shutdown => return Err(CoordinatorError::LearnerRpc("shut down before the run finished".into())),
+/// The run loop's state.
+struct Driver<'a> {
+    cfg: &'a RunConfig,
+    svc: &'a CoordinatorService,
+    log: &'a mut RunLog,
+    run_id: &'a str,
+    plan: Vec<PhaseProgress>,
+    /// Finished phases and their accepted samples.
+    done: Vec<(i32, u64)>,
+    evals: Vec<Evaluation>,
+    /// The learner's metrics stream position.
+    cursor: u64,
+    /// Per phase: the next periodic evaluation.
+    next_eval: Vec<(i32, u64)>,
+    /// r_init of Algorithm 1 and the last α request answered, as (version, learner restarts).
+    r_init: Option<f64>,
+    answered: Option<(u64, u32)>,
+}
+
+impl Driver<'_> {
+    async fn eval_now(&mut self, c: &mut Clients, at: u64) -> Result<Evaluation, CoordinatorError> {
+        let e = evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
+        self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
+        self.evals.push(e);
+        Ok(e)
+    }
+
+    /// Answers the learner's α request (Algorithm 1, lines 2 and 7–8).
+    async fn answer_alpha(&mut self, c: &mut Clients, p: &LearnerProgress) -> Result<(), CoordinatorError> {
+        let Some(v) = p.alpha_request_version else { return Ok(()) };
+        if self.answered == Some((v, p.restarts)) {
+            return Ok(());
         }
-        for id in svc.registry().reap(Instant::now()) {
-            tracing::warn!(actor_id = id, "actor lease expired: declared dead");
+        let e = self.eval_now(c, p.accepted_samples).await?;
+        if e.policy_version != v {
+            // The learner published after asking: it asks again.
+            return Ok(());
         }
-        let req = GetProgressRequest { metrics_after_iteration: last_iter };
-        // An unreachable learner (restarting) is waited for; budgets come only from it.
-        let Ok(p) = c.learner.get_progress(c.cfg.unary(req)).await else { continue };
-        let p = p.into_inner();
-        // A restarted learner resumes from its checkpoint: its iteration count may go back.
-        if p.iterations < last_iter {
-            last_iter = p.iterations;
-        }
-        for m in &p.metrics {
-            last_iter = last_iter.max(m.iteration);
-            for (name, v) in &m.values {
-                let msg = json!({"phase": "teacher", "iteration": m.iteration, "global_step": m.global_step, "value": v});
-                log.write(name, SCALAR_SCHEMA, &msg)?;
+        let a = &self.cfg.rl.adaptive;
+        let r_init = self.r_init.or(p.r_init);
+        let (alpha, r_init) = match r_init {
+            None => (1.0, e.mean_return),
+            Some(r0) => (AdaptiveState::new(a, r0).ratio(a, e.mean_return), r0),
+        };
+        self.r_init = Some(r_init);
+        let req = ControlRequest { alpha: Some(alpha), r_init: Some(r_init), ..ControlRequest::default() };
+        c.learner.control(c.cfg.unary(req)).await.map_err(|s| CoordinatorError::LearnerRpc(s.to_string()))?;
+        self.answered = Some((v, p.restarts));
+        let msg = json!({"phase": "rl", "iteration": p.iterations, "global_step": p.accepted_samples,
+                         "value": alpha, "r_init": r_init, "r_rollout": e.mean_return, "policy_version": v});
+        self.log.write("/alpha", SCALAR_SCHEMA, &msg)?;
+        tracing::info!(alpha, r_init, r_rollout = e.mean_return, version = v, "sent alpha");
+        Ok(())
+    }
+
+    fn next_phase(&self, phase: i32) -> Option<Phase> {
+        let i = self.plan.iter().position(|q| q.phase == phase)?;
+        self.plan.get(i + 1).map(|q| q.phase())
+    }
+
+    /// Polls until the learner reports the last phase done; returns the evaluations.
+    async fn drive(
+        &mut self,
+        c: &mut Clients,
+        shutdown: impl Future<Output = ()>,
+    ) -> Result<Vec<Evaluation>, CoordinatorError> {
+        tokio::pin!(shutdown);
+        let poll = Duration::from_millis(self.cfg.service.poll_ms.max(10));
+        let every = self.cfg.plan.eval_every_samples;
+        loop {
+            tokio::select! {
+                () = tokio::time::sleep(poll) => {}
+                () = &mut shutdown => return Err(CoordinatorError::LearnerRpc("shut down before the run finished".into())),
             }
-        }
-        let ingest = c
-            .ingest
-            .get_ingest_stats(c.cfg.unary(GetIngestStatsRequest {}))
-            .await
-            .ok()
-            .map(|r| r.into_inner());
-        if p.accepted_samples >= next_eval && !p.phase_done {
-            let e = evaluate(cfg, c, p.accepted_samples).await?;
-            log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
-            evals.push(e);
-            while next_eval <= p.accepted_samples {
-                next_eval = next_eval.saturating_add(every);
+            for id in self.svc.registry().reap(Instant::now()) {
+                tracing::warn!(actor_id = id, "actor lease expired: declared dead");
             }
-        }
-        if p.phase_done {
-            let e = evaluate(cfg, c, p.accepted_samples).await?;
-            log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
-            evals.push(e);
-        }
-        let mut s = build_status(run_id, &p, evals.last(), p.phase_done);
-        s.ingest = ingest;
-        if let (Some(l), Some(i)) = (s.learner.as_mut(), s.ingest.as_ref()) {
-            l.batches_per_second = i.accepted_batches as f64
-                / (p.accepted_samples.max(1) as f64 / p.samples_per_second.max(1e-9));
-        }
-        let n_actors = svc.registry().len();
-        log.write(
-            "/status",
-            STATUS_SCHEMA,
-            &json!({"phase": "teacher", "accepted_samples": p.accepted_samples, "budget_samples": p.budget_samples,
-                    "policy_version": p.policy_version, "actors": n_actors, "finished": p.phase_done,
-                    "dead_actors": svc.registry().dead}),
-        )?;
-        svc.status.send_replace(s);
-        if p.phase_done {
-            svc.finished.store(true, Ordering::Release);
-            return Ok((p.accepted_samples, evals));
+            let req = GetProgressRequest {
+                metrics_after_cursor: Some(self.cursor),
+                ..GetProgressRequest::default()
+            };
+            // An unreachable learner (restarting) is waited for; budgets come only from it.
+            let Ok(p) = c.learner.get_progress(c.cfg.unary(req)).await else { continue };
+            let p = p.into_inner();
+            // A restarted learner's metrics stream starts again.
+            if p.metrics_cursor < self.cursor {
+                self.cursor = 0;
+            }
+            for m in &p.metrics {
+                self.cursor = self.cursor.max(m.cursor);
+                let phase = phase_name(m.phase());
+                for (name, v) in &m.values {
+                    let msg = json!({"phase": phase, "series": m.series, "iteration": m.iteration,
+                                     "global_step": m.global_step, "value": v});
+                    self.log.write(name, SCALAR_SCHEMA, &msg)?;
+                }
+            }
+            if p.phase == 0 {
+                continue;
+            }
+            let ingest = c
+                .ingest
+                .get_ingest_stats(c.cfg.unary(GetIngestStatsRequest {}))
+                .await
+                .ok()
+                .map(|r| r.into_inner());
+            self.answer_alpha(c, &p).await?;
+            let first_eval = if every > 0 { every } else { u64::MAX };
+            let due = match self.next_eval.iter_mut().find(|n| n.0 == p.phase) {
+                Some(n) => n,
+                None => {
+                    self.next_eval.push((p.phase, first_eval));
+                    self.next_eval.last_mut().expect("pushed")
+                }
+            };
+            if p.accepted_samples >= due.1 && !p.phase_done && p.alpha_request_version.is_none() {
+                while due.1 <= p.accepted_samples {
+                    due.1 = due.1.saturating_add(every);
+                }
+                // An evaluation can race a phase switch inside the learner; it is only a curve.
+                if let Err(e) = self.eval_now(c, p.accepted_samples).await {
+                    tracing::warn!(error = %e, "periodic evaluation skipped");
+                }
+            }
+            let mut finished = false;
+            if p.phase_done {
+                if !self.done.iter().any(|d| d.0 == p.phase) {
+                    self.eval_now(c, p.accepted_samples).await?;
+                    self.done.push((p.phase, p.accepted_samples));
+                    tracing::info!(
+                        phase = phase_name(p.phase()),
+                        accepted = p.accepted_samples,
+                        "phase done"
+                    );
+                }
+                match self.next_phase(p.phase) {
+                    Some(next) => {
+                        // Reassign the actors, then let the learner start (repeated until it has:
+                        // the request is idempotent, and a restarted learner waits again).
+                        self.svc.set_phase(next);
+                        let req = ControlRequest { start_phase: next.into(), ..ControlRequest::default() };
+                        let _ = c.learner.control(c.cfg.unary(req)).await;
+                    }
+                    None => finished = true,
+                }
+            }
+            let mut s = build_status(self.run_id, &self.plan, &p, &self.done, self.evals.last(), finished);
+            s.ingest = ingest;
+            if let (Some(l), Some(i)) = (s.learner.as_mut(), s.ingest.as_ref()) {
+                l.batches_per_second = i.accepted_batches as f64
+                    / (p.accepted_samples.max(1) as f64 / p.samples_per_second.max(1e-9));
+            }
+            let n_actors = self.svc.registry().len();
+            self.log.write(
+                "/status",
+                STATUS_SCHEMA,
+                &json!({"phase": phase_name(p.phase()), "accepted_samples": p.accepted_samples,
+                        "budget_samples": p.budget_samples, "policy_version": p.policy_version,
+                        "actors": n_actors, "finished": finished, "alpha": p.alpha,
+                        "lr_actor": p.lr_actor, "lr_critic": p.lr_critic, "clip_epsilon": p.clip_epsilon,
+                        "dead_actors": self.svc.registry().dead}),
+            )?;
+            self.svc.status.send_replace(s);
+            if finished {
+                self.svc.finished.store(true, Ordering::Release);
+                return Ok(std::mem::take(&mut self.evals));
+            }
         }
     }
 }

@@ -1,7 +1,7 @@
 //! The coordinator's gRPC services: `ActorService` (register, heartbeat) and `StatusService`.
 
 use std::pin::Pin;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -29,10 +29,13 @@ pub struct CoordinatorService {
     /// The latest status snapshot (without the live actor list, added per request).
     pub status: Arc<watch::Sender<RunStatus>>,
     pub finished: Arc<AtomicBool>,
+    /// The phase actors are assigned to (`Phase` as i32); the run loop moves it on.
+    pub phase: Arc<AtomicI32>,
 }
 
 impl CoordinatorService {
     pub fn new(cfg: RunConfig, learner_addr: String, initial: RunStatus) -> Self {
+        let first = crate::config::first_phase(&cfg);
         let lease = Duration::from_millis(u64::from(cfg.service.lease_ms));
         let env_toml = toml::to_string(&cfg.teacher.env).unwrap_or_default();
         Self {
@@ -42,7 +45,17 @@ impl CoordinatorService {
             registry: Arc::new(Mutex::new(Registry::new(lease))),
             status: Arc::new(watch::channel(initial).0),
             finished: Arc::new(AtomicBool::new(false)),
+            phase: Arc::new(AtomicI32::new(first.into())),
         }
+    }
+
+    /// The phase actors roll out from now on: every actor is reassigned on its next heartbeat.
+    pub fn set_phase(&self, phase: Phase) {
+        self.phase.store(phase.into(), Ordering::Release);
+    }
+
+    pub fn current_phase(&self) -> Phase {
+        Phase::try_from(self.phase.load(Ordering::Acquire)).unwrap_or(Phase::Teacher)
     }
 
     pub fn registry(&self) -> std::sync::MutexGuard<'_, Registry> {
@@ -56,24 +69,47 @@ impl CoordinatorService {
         s
     }
 
-    fn assignment(&self, actor_id: u64) -> Assignment {
+    /// The assignment of `actor_id` for `phase`; its id changes with the phase (batch tags name
+    /// the assignment, and the learner's duplicate check is per assignment).
+    fn assignment(&self, actor_id: u64, phase: Phase) -> Assignment {
         let t = &self.cfg.teacher;
         let e = self.cfg.actor_envs();
-        // Distinct, reproducible streams per actor: the run seed and the actor id.
-        let seed = t.seed.wrapping_mul(1_000_003).wrapping_add(actor_id.wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let rank = phase as u64;
+        // Distinct, reproducible streams per actor and phase: the run seed, the actor id, the phase.
+        let seed = t
+            .seed
+            .wrapping_mul(1_000_003)
+            .wrapping_add(actor_id.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+            .wrapping_add(rank.wrapping_mul(0xD1B5_4A32_D192_ED03));
+        let (obs_mode, history_len, critic, steps) = match phase {
+            Phase::Il => (
+                ObsMode::CornerFrames,
+                self.cfg.plan.history,
+                CriticInput::None,
+                self.cfg.service.il_rollout_steps,
+            ),
+            Phase::Rl => (
+                ObsMode::CornerFrames,
+                self.cfg.plan.history,
+                CriticInput::Privileged,
+                self.cfg.rl.rollout_steps,
+            ),
+            _ => (ObsMode::State, 0, CriticInput::Obs, t.rollout_steps),
+        };
         Assignment {
-            assignment_id: actor_id,
-            phase: Phase::Teacher.into(),
+            assignment_id: actor_id * 16 + rank,
+            phase: phase.into(),
             track: t.env.track.clone(),
-            obs_mode: ObsMode::State.into(),
-            history_len: 0,
-            critic_input: CriticInput::Obs.into(),
+            obs_mode: obs_mode.into(),
+            history_len: history_len as u32,
+            critic_input: critic.into(),
             seed,
             // sim::VecEnv derives env e's stream from (seed, e); the tag records that pair.
             env_seeds: (0..e as u64).map(|i| seed ^ i).collect(),
             num_envs: e as u32,
-            rollout_steps: t.rollout_steps as u32,
-            label_teacher: false,
+            rollout_steps: steps as u32,
+            label_teacher: phase == Phase::Il,
+            // β changes per DAgger round: actors take it from the policy snapshot.
             teacher_execute_prob: 0.0,
             env_config: self.env_toml.to_string(),
         }
@@ -96,7 +132,8 @@ impl ActorService for CoordinatorService {
     ) -> Result<Response<RegisterResponse>, Status> {
         let req = request.into_inner();
         let name = format!("{}[{}]", req.name, req.pid);
-        let (actor_id, assignment) = self.registry().register(&name, |id| self.assignment(id));
+        let phase = self.current_phase();
+        let (actor_id, assignment) = self.registry().register(&name, |id| self.assignment(id, phase));
         tracing::info!(actor_id, %name, "actor registered");
         Ok(Response::new(RegisterResponse {
             actor_id,
@@ -114,14 +151,20 @@ impl ActorService for CoordinatorService {
         let r = request.into_inner();
         let known =
             self.registry().heartbeat(r.actor_id, r.policy_version, r.samples_sent, r.samples_per_second);
-        let action = if self.finished.load(Ordering::Acquire) {
-            HeartbeatAction::Stop
-        } else if known {
-            HeartbeatAction::Continue
+        let phase = self.current_phase();
+        let want = self.assignment(r.actor_id, phase);
+        let (action, assignment) = if self.finished.load(Ordering::Acquire) {
+            (HeartbeatAction::Stop, None)
+        } else if !known {
+            (HeartbeatAction::RegisterAgain, None)
+        } else if r.assignment_id != want.assignment_id {
+            // A phase switch: the actor changes over after its current batch.
+            self.registry().reassign(r.actor_id, want.assignment_id);
+            (HeartbeatAction::Reassign, Some(want))
         } else {
-            HeartbeatAction::RegisterAgain
+            (HeartbeatAction::Continue, None)
         };
-        Ok(Response::new(HeartbeatResponse { action: action.into(), assignment: None }))
+        Ok(Response::new(HeartbeatResponse { action: action.into(), assignment }))
     }
 }
 

@@ -39,19 +39,32 @@ pub fn run(a: LearnerArgs) -> anyhow::Result<()> {
         if let Some(p) = &a.addr_file {
             write_addr_file(p, bound)?;
         }
-        let out = learner::service::run_teacher(
-            &cfg.teacher,
-            &cfg.learner,
-            listener,
-            token,
-            &a.run_dir,
-            Device::flex(),
-            ctrl_c(),
-        )
-        .await
+        let out = if cfg.is_multi_phase() {
+            learner::service::run_plan(
+                &cfg.service_plan(),
+                &cfg.learner,
+                listener,
+                token,
+                &a.run_dir,
+                Device::flex(),
+                ctrl_c(),
+            )
+            .await
+        } else {
+            learner::service::run_teacher(
+                &cfg.teacher,
+                &cfg.learner,
+                listener,
+                token,
+                &a.run_dir,
+                Device::flex(),
+                ctrl_c(),
+            )
+            .await
+        }
         .context("learner")?;
         eprintln!(
-            "bootfly learner: phase done: {} samples accepted, {} updates, policy v{}",
+            "bootfly learner: plan done: {} samples accepted in the last phase, {} updates, policy v{}",
             out.accepted_samples, out.iterations, out.policy_version
         );
         Ok(())

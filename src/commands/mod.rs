@@ -10,6 +10,7 @@ pub mod pretrain_encoder;
 mod render;
 mod service_setup;
 pub mod status;
+pub mod sweep;
 pub mod train;
 
 use crate::cli::{Cli, Command};
@@ -25,5 +26,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Status(a) => status::run(a),
         Command::Train(a) => train::run(a),
         Command::Pipeline(a) => pipeline::run(a),
+        Command::Sweep(a) => sweep::run(a),
     }
 }

@@ -2,7 +2,7 @@
 
 use clap::Args;
 use proto::v1::status_service_client::StatusServiceClient;
-use proto::v1::{GetStatusRequest, RunStatus};
+use proto::v1::{GetStatusRequest, Phase, RunStatus};
 use transport::ClientConfig;
 
 use super::service_setup::token;
@@ -16,13 +16,26 @@ pub struct StatusArgs {
     pub token: Option<String>,
 }
 
+/// The lowercase name of a phase, as configs and the run log spell it.
+pub fn phase_name(p: Phase) -> &'static str {
+    match p {
+        Phase::Teacher => "teacher",
+        Phase::Il => "il",
+        Phase::Rl => "rl",
+        Phase::Eval => "eval",
+        Phase::Unspecified => "-",
+    }
+}
+
 /// The human-readable status block (also what `bootfly train` prints at the end).
 pub fn render(s: &RunStatus) -> String {
-    let mut out = format!("run {}  phase {:?}  policy v{}\n", s.run_id, s.phase(), s.policy_version);
+    let mut out =
+        format!("run {}  phase {}  policy v{}\n", s.run_id, phase_name(s.phase()), s.policy_version);
     for p in &s.phases {
+        let mark = if p.phase == s.phase && !s.finished { " <" } else { "" };
         out += &format!(
-            "  {:?} ({}): {}/{} samples\n",
-            p.phase(),
+            "  {} ({}): {}/{} samples{mark}\n",
+            phase_name(p.phase()),
             p.algorithm,
             p.accepted_samples,
             p.budget_samples

@@ -161,10 +161,13 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
                 StatusServiceClient::new(ch).get_status(ccfg.unary(GetStatusRequest {})).await.ok()
             });
             if let Some(s) = s.map(|r| r.into_inner()) {
-                if let Some(p) = s.phases.first() {
+                if let Some(p) = s.phases.iter().find(|p| p.phase == s.phase) {
+                    let alpha = s.alpha.map(|a| format!("  alpha {a:.3}")).unwrap_or_default();
                     println!(
-                        "[{:6.1}s] teacher {}/{} samples  v{}  {} actors  {:.0} samples/s",
+                        "[{:6.1}s] {} ({}) {}/{} samples  v{}  {} actors  {:.0} samples/s{alpha}",
                         started.elapsed().as_secs_f64(),
+                        super::status::phase_name(s.phase()),
+                        p.algorithm,
                         p.accepted_samples,
                         p.budget_samples,
                         s.policy_version,
@@ -188,14 +191,31 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
             std::thread::sleep(Duration::from_millis(20));
         }
     }
-    let learner_state =
-        std::fs::read_to_string(dir.join("learner/checkpoint/service.json")).unwrap_or_default();
-    let state: serde_json::Value = serde_json::from_str(&learner_state).unwrap_or_default();
-    let accepted = state["accepted"].as_u64().unwrap_or(0);
+    // Per phase, the learner's checkpointed counts (what it trained on).
+    let read = |p: &str| -> serde_json::Value {
+        let s = std::fs::read_to_string(dir.join(p)).unwrap_or_default();
+        serde_json::from_str(&s).unwrap_or_default()
+    };
+    let mut phases = Vec::new();
+    for p in cfg.phases() {
+        let accepted = match p.phase() {
+            proto::v1::Phase::Teacher => read("learner/checkpoint/service.json")["accepted"].as_u64(),
+            proto::v1::Phase::Il => read("learner/il/checkpoint/state.json")["env_steps"].as_u64(),
+            proto::v1::Phase::Rl => read("learner/rl/checkpoint/service.json")["accepted"].as_u64(),
+            _ => None,
+        };
+        phases.push(serde_json::json!({
+            "phase": super::status::phase_name(p.phase()), "algorithm": p.algorithm,
+            "accepted_samples": accepted.unwrap_or(0), "budget_samples": p.budget_samples,
+        }));
+    }
+    let accepted: u64 = phases.iter().map(|p| p["accepted_samples"].as_u64().unwrap_or(0)).sum();
+    let budget: u64 = cfg.phases().iter().map(|p| p.budget_samples).sum();
     let learner_sps = last.as_ref().and_then(|s| s.learner.as_ref()).map_or(0.0, |l| l.samples_per_second);
     let summary = serde_json::json!({
         "accepted_samples": accepted,
-        "budget_samples": cfg.teacher.total_steps,
+        "budget_samples": budget,
+        "phases": phases,
         "actors": a.actors,
         "wall_s": wall,
         "samples_per_second_wall": accepted as f64 / wall.max(1e-9),
@@ -203,8 +223,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     });
     std::fs::write(dir.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
     println!(
-        "done: {accepted}/{} samples in {wall:.1} s ({:.0} samples/s end to end); run directory {}",
-        cfg.teacher.total_steps,
+        "done: {accepted}/{budget} samples in {wall:.1} s ({:.0} samples/s end to end); run directory {}",
         accepted as f64 / wall.max(1e-9),
         dir.display()
     );

@@ -156,13 +156,18 @@ impl AdaptiveState {
     /// One evaluation's update; returns α.
     pub fn observe(&mut self, cfg: &AdaptiveConfig, r_rollout: f64) -> f64 {
         let alpha = self.ratio(cfg, r_rollout);
+        self.apply(cfg, alpha);
+        alpha
+    }
+
+    /// The update for an α computed elsewhere (the distributed coordinator evaluates and sends α).
+    pub fn apply(&mut self, cfg: &AdaptiveConfig, alpha: f64) {
         let gain = (alpha - 1.0).max(0.0);
         self.lr_actor = (self.lr_actor + gain * cfg.c_actor).min(cfg.lr_actor_max);
         self.lr_critic = (self.lr_critic - gain * cfg.c_critic).max(cfg.lr_critic_min);
         self.clip = (self.clip + gain * cfg.c_clip).min(cfg.clip_max);
         self.alpha = alpha;
         self.evaluations += 1;
-        alpha
     }
 }
 

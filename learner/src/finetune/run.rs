@@ -24,7 +24,7 @@ use crate::finetune::adaptive::{AdaptiveState, AlphaSource};
 use crate::finetune::config::{FinetuneConfig, RlMethod};
 use crate::imitation::run::{episode_metrics, eval_metrics};
 use crate::metrics::{MetricsLine, MetricsSink, remove_phase, truncate_phase};
-use crate::ppo::{PpoLearner, UpdateStats};
+use crate::ppo::{PpoHyper, PpoLearner, UpdateStats};
 use crate::rollout::{RolloutBatch, RolloutSource};
 use crate::vec_source::{ActorInput, VecEnvSource};
 
@@ -93,7 +93,7 @@ pub fn rewind_metrics(dir: &Path, metrics: &Path) -> Result<(), LearnerError> {
     }
 }
 
-fn new_learner(s: &RlSetup<'_>) -> Result<PpoLearner, LearnerError> {
+pub(crate) fn new_learner(s: &RlSetup<'_>) -> Result<PpoLearner, LearnerError> {
     let cfg = s.cfg;
     let ppo = cfg.ppo_for(s.method);
     let critic_cfg = CriticConfig::privileged(TEACHER_OBS_DIM);
@@ -156,6 +156,47 @@ fn update_metrics(line: &mut MetricsLine, u: &UpdateStats) {
         .set("charts/reward_scale", u.reward_scale as f64);
 }
 
+/// The method's schedule for update `k` (0-based) after `env_steps` training steps: learning
+/// rates, clip range and whether the actor trains. `adaptive` is Algorithm 1's state (`ours`;
+/// `None` before r_init is known: the configured starting values). Shared with the learner
+/// service, which feeds the same loop from remote actors.
+pub fn apply_schedule(
+    method: RlMethod,
+    cfg: &FinetuneConfig,
+    k: u64,
+    env_steps: u64,
+    adaptive: Option<&AdaptiveState>,
+    hyper: &mut PpoHyper,
+) {
+    match method {
+        RlMethod::Ours => {
+            let a = &cfg.adaptive;
+            hyper.train_actor = !a.actor_frozen(k);
+            let (lr_actor, lr_critic, clip) = match adaptive {
+                Some(state) => (state.lr_actor, state.lr_critic, state.clip),
+                None => (a.lr_actor, a.lr_critic, a.clip),
+            };
+            hyper.lr_actor = lr_actor;
+            hyper.lr_critic = lr_critic;
+            hyper.clip = clip as f32;
+        }
+        RlMethod::Pirlnav => {
+            let r = cfg.pirlnav.rates(k, cfg.planned_updates());
+            hyper.train_actor = r.train_actor;
+            hyper.lr_actor = r.lr_actor;
+            hyper.lr_critic = r.lr_critic;
+            hyper.clip = cfg.pirlnav.clip as f32;
+        }
+        RlMethod::Vanilla | RlMethod::Scratch => {
+            let frac = if cfg.anneal_lr { 1.0 - env_steps as f64 / cfg.total_steps as f64 } else { 1.0 };
+            hyper.train_actor = true;
+            hyper.lr_actor = cfg.ppo.lr_actor * frac;
+            hyper.lr_critic = cfg.ppo.lr_critic * frac;
+            hyper.clip = cfg.ppo.clip;
+        }
+    }
+}
+
 /// Runs (or continues) Phase III until its budget of training env steps.
 pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<RlOutcome, LearnerError> {
     let cfg = s.cfg;
@@ -175,7 +216,6 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
     let started = Instant::now();
     let wall0 = st.wall_s;
     let batch_size = cfg.batch_size();
-    let total_updates = cfg.planned_updates();
     let mut last_eval = None;
 
     // Algorithm 1, line 2: execute the pretrained policy for r_init (with `Rollout` it is the
@@ -250,37 +290,13 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
                     eval_metrics(&mut line, &ev);
                     last_eval = Some(ev);
                 }
-                learner.hyper.train_actor = !a.actor_frozen(k);
-                match &st.adaptive {
-                    Some(state) => {
-                        learner.hyper.lr_actor = state.lr_actor;
-                        learner.hyper.lr_critic = state.lr_critic;
-                        learner.hyper.clip = state.clip as f32;
-                        line.set("charts/alpha", state.alpha).set("charts/r_init", state.r_init);
-                    }
-                    None => {
-                        learner.hyper.lr_actor = a.lr_actor;
-                        learner.hyper.lr_critic = a.lr_critic;
-                        learner.hyper.clip = a.clip as f32;
-                    }
+                if let Some(state) = &st.adaptive {
+                    line.set("charts/alpha", state.alpha).set("charts/r_init", state.r_init);
                 }
             }
-            RlMethod::Pirlnav => {
-                let r = cfg.pirlnav.rates(k, total_updates);
-                learner.hyper.train_actor = r.train_actor;
-                learner.hyper.lr_actor = r.lr_actor;
-                learner.hyper.lr_critic = r.lr_critic;
-                learner.hyper.clip = cfg.pirlnav.clip as f32;
-            }
-            RlMethod::Vanilla | RlMethod::Scratch => {
-                let frac =
-                    if cfg.anneal_lr { 1.0 - st.env_steps as f64 / cfg.total_steps as f64 } else { 1.0 };
-                learner.hyper.train_actor = true;
-                learner.hyper.lr_actor = cfg.ppo.lr_actor * frac;
-                learner.hyper.lr_critic = cfg.ppo.lr_critic * frac;
-                learner.hyper.clip = cfg.ppo.clip;
-            }
+            RlMethod::Pirlnav | RlMethod::Vanilla | RlMethod::Scratch => {}
         }
+        apply_schedule(s.method, cfg, k, st.env_steps, st.adaptive.as_ref(), &mut learner.hyper);
         let eval_s = t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         source.set_policy(&learner.policy()?, learner.version())?;

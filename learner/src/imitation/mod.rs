@@ -22,6 +22,8 @@ pub use collect::{CollectOutput, CollectSpec, collect};
 pub use config::{IlMethod, ImitationConfig};
 pub use dataset::{EpisodeRecorder, FrameDataset};
 pub use expert::Expert;
-pub use run::{IlOutcome, IlSetup, rewind_metrics, run_imitation};
+pub use run::{
+    IlOutcome, IlSetup, InProcessRounds, RoundSource, rewind_metrics, run_imitation, run_imitation_with,
+};
 pub use schedule::{BetaSchedule, LinearThenConstant};
 pub use trainer::StudentTrainer;

@@ -18,7 +18,7 @@ use sim::{EnvConfig, EvalReport, Rng, Track};
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
-use crate::imitation::collect::{CollectSpec, collect};
+use crate::imitation::collect::{CollectOutput, CollectSpec, collect};
 use crate::imitation::config::ImitationConfig;
 use crate::imitation::dataset::FrameDataset;
 use crate::imitation::expert::Expert;
@@ -90,8 +90,49 @@ fn json_err(path: &str, e: impl ToString) -> LearnerError {
     LearnerError::Checkpoint { path: path.into(), reason: e.to_string() }
 }
 
+/// Where a round's data comes from: [`collect`] on in-process environments, or remote actors
+/// (the learner service). Given the round's spec, the expert and the student being trained, it
+/// returns `spec.num_envs × spec.steps_per_env` labelled samples of the β-mixture.
+pub trait RoundSource {
+    fn collect_round(
+        &mut self,
+        round: usize,
+        spec: &CollectSpec<'_>,
+        teacher: &Expert,
+        student: &StudentTrainer,
+        mix: &mut Rng,
+    ) -> Result<CollectOutput, LearnerError>;
+}
+
+/// [`collect`] on fresh in-process environments (what [`run_imitation`] uses).
+pub struct InProcessRounds;
+
+impl RoundSource for InProcessRounds {
+    fn collect_round(
+        &mut self,
+        _round: usize,
+        spec: &CollectSpec<'_>,
+        teacher: &Expert,
+        student: &StudentTrainer,
+        mix: &mut Rng,
+    ) -> Result<CollectOutput, LearnerError> {
+        // The student acts with its current weights (only needed when it can act).
+        let student = if spec.beta < 1.0 { Some(student.policy()?) } else { None };
+        collect(spec, teacher, student.as_ref(), mix)
+    }
+}
+
 /// Runs (or continues) Phase II until its budget is collected and trained on.
 pub fn run_imitation(s: &IlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<IlOutcome, LearnerError> {
+    run_imitation_with(s, &mut InProcessRounds, metrics)
+}
+
+/// [`run_imitation`] with the rounds' data from `source`.
+pub fn run_imitation_with(
+    s: &IlSetup<'_>,
+    source: &mut dyn RoundSource,
+    metrics: &mut MetricsSink<'_>,
+) -> Result<IlOutcome, LearnerError> {
     let cfg = s.cfg;
     cfg.validate()?;
     if !s.env.student_obs || s.student.obs_dim() != s.env.student_obs_dim() {
@@ -139,7 +180,6 @@ pub fn run_imitation(s: &IlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<I
         let beta = cfg.beta_at(r);
         // 1. Collect with the β-mixture; the student acts with its current weights.
         let t0 = Instant::now();
-        let student = if beta < 1.0 { Some(trainer.policy()?) } else { None };
         let spec = CollectSpec {
             env: s.env,
             track: s.track,
@@ -150,7 +190,7 @@ pub fn run_imitation(s: &IlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<I
             record_executed: false,
         };
         let mut mix = Rng::derive(s.seed, 0xda99_1000 + r as u64);
-        let out = collect(&spec, s.teacher, student.as_ref(), &mut mix)?;
+        let out = source.collect_round(r, &spec, s.teacher, &trainer, &mut mix)?;
         if let Some(dir) = s.dir {
             write_atomic(&data_path(dir, r), &out.data.to_bytes())?;
         }

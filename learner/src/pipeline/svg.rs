@@ -229,6 +229,21 @@ impl Chart {
     }
 }
 
+/// Charts next to each other in one SVG document, each with its own axes: for quantities with
+/// different units over the same x (a sweep's return and success rate).
+pub fn side_by_side(charts: &[Chart]) -> String {
+    let width = W * charts.len().max(1) as f64;
+    let mut out = format!(
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{H}" viewBox="0 0 {width} {H}">"#
+    );
+    for (i, c) in charts.iter().enumerate() {
+        // A nested <svg> is its own viewport; `x` places it.
+        out += &c.to_svg().replacen("<svg ", &format!(r#"<svg x="{}" "#, W * i as f64), 1);
+    }
+    out.push_str("</svg>\n");
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -255,6 +270,17 @@ mod tests {
         log.log_y = true;
         log.series.push(Series { name: "a".into(), points: vec![(0.0, 1e-5), (1.0, 1e-3), (2.0, 0.0)] });
         assert!(log.to_svg().contains("(log)"));
+    }
+
+    #[test]
+    fn side_by_side_places_each_chart_in_its_own_viewport() {
+        let mut a = Chart::new("a", "x", "y");
+        a.series.push(Series { name: "s".into(), points: vec![(0.0, 1.0), (1.0, 2.0)] });
+        let svg = side_by_side(&[a.clone(), a]);
+        assert!(svg.starts_with(&format!(r#"<svg xmlns="http://www.w3.org/2000/svg" width="{}""#, 2.0 * W)));
+        assert_eq!(svg.matches("<svg ").count(), 3);
+        assert!(svg.contains(&format!(r#"<svg x="{W}" "#)));
+        assert_eq!(svg.matches("</svg>").count(), 3);
     }
 
     #[test]

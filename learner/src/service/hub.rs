@@ -44,7 +44,19 @@ impl PolicyHub {
             action_dim: dims.2 as u32,
             format: POLICY_FORMAT.into(),
             weights,
+            ..PolicySnapshot::default()
         }
+    }
+
+    /// A hub with nothing to serve yet (a multi-phase learner before its first phase publishes):
+    /// `GetPolicy` answers `unchanged` and watchers wait.
+    pub fn empty() -> Self {
+        Self::new(unchanged(0))
+    }
+
+    /// Whether something real has been published.
+    pub fn has_policy(&self) -> bool {
+        !self.current().unchanged
     }
 
     pub fn publish(&self, snapshot: PolicySnapshot) {
@@ -93,7 +105,7 @@ impl PolicyService for PolicyHub {
             let mut last = known;
             loop {
                 let snap = rx.borrow_and_update().clone();
-                if last.is_none_or(|k| snap.version > k) {
+                if !snap.unchanged && last.is_none_or(|k| snap.version > k) {
                     last = Some(snap.version);
                     if out.send(Ok((*snap).clone())).await.is_err() {
                         return;

@@ -10,6 +10,11 @@
 //! - [`Progress`]: what `LearnerService.GetProgress` reports to the coordinator (accepted samples
 //!   against the budget, version, metrics); `Control` stops the learner at the end of the run.
 //! - [`run_teacher`]: Phase I served over gRPC, with checkpoints and resume.
+//! - [`run_plan`]: teacher → imitation → RL from one process and port ([`ServicePlan`]): the
+//!   imitation phase runs `imitation::run_imitation_with` with rounds collected by actors
+//!   ([`GrpcRounds`], labelled frames aggregated into the same `FrameDataset`), the RL phase the
+//!   fine-tuning schedule of `finetune` over [`GrpcSource`]; phases switch when the coordinator
+//!   says so, and Algorithm 1's α comes from the coordinator's evaluations (`Control`).
 //!
 //! Budget rule (how the last batch is handled): every update trains on exactly `num_envs`
 //! env columns of `T` steps, so a budget that is a multiple of `num_envs` is met to the sample:
@@ -20,18 +25,26 @@
 
 mod convert;
 mod hub;
+mod il;
+mod labelled;
 mod ledger;
 mod merge;
+mod plan;
 mod progress;
+mod rl;
 mod run;
 mod sink;
 mod source;
 
 pub use convert::{Cut, to_rollout};
 pub use hub::PolicyHub;
+pub use il::{GrpcRounds, il_snapshot, round_version};
+pub use labelled::{LabelledPiece, RoundAssembler};
 pub use ledger::Ledger;
 pub use merge::merge_columns;
+pub use plan::{ServicePlan, run_plan};
 pub use progress::{LearnerControl, Progress};
+pub use rl::algorithm as rl_algorithm;
 pub use run::{LearnerServiceConfig, ServiceOutcome, run_teacher, validate_for_service};
-pub use sink::{BatchShape, LearnerSink};
+pub use sink::{BatchShape, LearnerSink, Piece};
 pub use source::GrpcSource;

@@ -43,6 +43,13 @@ pub struct LearnerServiceConfig {
     pub queue_batches: usize,
     /// A transition stream idle this long is closed.
     pub idle_timeout_s: f64,
+    /// HTTP/2 PING period on every connection to the learner, and how long an unanswered PING
+    /// may wait before the connection is closed: a frozen or half-open actor releases its streams
+    /// within their sum (the idle timeout cannot see a peer whose stream is between batches).
+    #[serde(deserialize_with = "positive_seconds")]
+    pub keepalive_interval_s: f64,
+    #[serde(deserialize_with = "positive_seconds")]
+    pub keepalive_timeout_s: f64,
     /// Iterations of metrics kept for `GetProgress`.
     pub keep_metrics: usize,
 }
@@ -54,8 +61,32 @@ impl Default for LearnerServiceConfig {
             checkpoint_every: 1,
             queue_batches: 8,
             idle_timeout_s: 60.0,
+            keepalive_interval_s: 10.0,
+            keepalive_timeout_s: 10.0,
             keep_metrics: 4096,
         }
+    }
+}
+
+impl LearnerServiceConfig {
+    /// The transport settings: the defaults with this config's keepalive.
+    pub fn server_config(&self) -> ServerConfig {
+        ServerConfig {
+            keepalive_interval: Duration::from_secs_f64(self.keepalive_interval_s),
+            keepalive_timeout: Duration::from_secs_f64(self.keepalive_timeout_s),
+            ..ServerConfig::default()
+        }
+    }
+}
+
+/// A finite number of seconds in (0, 1 day]: refused while parsing, so the TOML error names the
+/// key (exit 64) instead of `Duration::from_secs_f64` panicking on it later.
+fn positive_seconds<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    let v = f64::deserialize(d)?;
+    if v.is_finite() && v > 0.0 && v <= 86_400.0 {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(format!("{v} is not a number of seconds in (0, 86400]")))
     }
 }
 
@@ -70,7 +101,7 @@ pub struct ServiceOutcome {
 
 /// Counters a restarted learner continues from (`checkpoint/service.json`).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
-struct ServiceState {
+pub(super) struct ServiceState {
     accepted: u64,
     iterations: u64,
     /// The first rollout only warmed the normalisers (as `teacher::train` does).
@@ -80,7 +111,7 @@ struct ServiceState {
 
 impl ServiceState {
     /// Published versions: 0 at the start, +1 after the warm-up, +1 per update.
-    fn published(&self, learner: &PpoLearner) -> u64 {
+    pub(super) fn published(&self, learner: &PpoLearner) -> u64 {
         learner.version() + u64::from(self.warmed)
     }
 }
@@ -101,11 +132,11 @@ pub fn validate_for_service(cfg: &TeacherConfig) -> Result<(), LearnerError> {
     Ok(())
 }
 
-fn io_err(path: &Path, e: impl ToString) -> LearnerError {
+pub(super) fn io_err(path: &Path, e: impl ToString) -> LearnerError {
     LearnerError::Checkpoint { path: path.display().to_string(), reason: e.to_string() }
 }
 
-fn load_or_new(
+pub(super) fn load_or_new(
     cfg: &TeacherConfig,
     dir: &Path,
     device: &Device,
@@ -141,14 +172,14 @@ fn save(dir: &Path, learner: &PpoLearner, state: &ServiceState) -> Result<(), Le
     write_dir_atomic(&dir.join("checkpoint"), &files)
 }
 
-struct Trainer {
-    cfg: TeacherConfig,
-    svc: LearnerServiceConfig,
-    dir: PathBuf,
-    learner: PpoLearner,
-    state: ServiceState,
-    source: GrpcSource,
-    progress: Progress,
+pub(super) struct Trainer {
+    pub(super) cfg: TeacherConfig,
+    pub(super) svc: LearnerServiceConfig,
+    pub(super) dir: PathBuf,
+    pub(super) learner: PpoLearner,
+    pub(super) state: ServiceState,
+    pub(super) source: GrpcSource,
+    pub(super) progress: Progress,
 }
 
 impl Trainer {
@@ -208,11 +239,12 @@ impl Trainer {
             iteration: self.state.iterations,
             global_step: self.state.accepted,
             values,
+            ..IterationMetrics::default()
         });
     }
 
     /// The loop of `teacher::train`, fed by actors. Blocks (run it off the async runtime).
-    fn run(mut self) -> Result<ServiceOutcome, LearnerError> {
+    pub(super) fn run(mut self) -> Result<ServiceOutcome, LearnerError> {
         let budget = self.cfg.total_steps;
         let started = Instant::now();
         let accepted0 = self.state.accepted;
@@ -347,7 +379,7 @@ pub async fn run_teacher(
         progress,
     };
 
-    let server = GrpcServer::new(ServerConfig::default(), token)
+    let server = GrpcServer::new(svc.server_config(), token)
         .add_service(ingest.into_server())
         .add_service(hub.into_server())
         .add_service(control.into_server());

@@ -1,5 +1,9 @@
-//! The learner's [`BatchSink`]: checks that a valid batch is what this phase trains, lets the
-//! [`Ledger`] decide how much of it counts, converts that part and queues it for the trainer.
+//! The learner's [`BatchSink`]: checks that a valid batch is what the current phase trains, lets
+//! the [`Ledger`] decide how much of it counts, converts that part and queues it for the trainer.
+//! A run of several phases switches the sink to each phase's shape, ledger and queue in turn;
+//! between phases (and between DAgger rounds) it takes nothing.
+
+use std::sync::Arc;
 
 use proto::{CriticInput, ObsMode, Phase, ValidatedBatch};
 use tokio::sync::{Mutex, mpsc};
@@ -7,9 +11,11 @@ use transport::ingest::{Accepted, BatchSink, SinkRejection, VersionCell};
 
 use crate::rollout::RolloutBatch;
 use crate::service::convert::{Cut, to_rollout};
+use crate::service::labelled::LabelledPiece;
 use crate::service::ledger::Ledger;
 
-/// What the phase trains on; anything else is the sender's mistake (INVALID_ARGUMENT).
+/// What the phase trains on; anything else is the sender's mistake (INVALID_ARGUMENT), except a
+/// batch of another phase, which is UNAVAILABLE (the actor has not been reassigned yet).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BatchShape {
     pub phase: Phase,
@@ -21,33 +27,79 @@ pub struct BatchShape {
     pub steps: usize,
 }
 
-pub struct LearnerSink {
+/// What the trainer receives: PPO pieces, or labelled imitation frames (phase IL).
+#[derive(Debug)]
+pub enum Piece {
+    Rollout(RolloutBatch),
+    Labelled(LabelledPiece),
+}
+
+struct Active {
     shape: BatchShape,
+    ledger: Ledger,
+    tx: mpsc::Sender<Piece>,
+    /// Only batches of exactly the current version count (a DAgger round's data must come from
+    /// that round's student and β).
+    exact_version: bool,
+}
+
+/// Clones share the state: the ingest service holds one, the phase driver switches another.
+#[derive(Clone)]
+pub struct LearnerSink {
     version: VersionCell,
     /// Held across the queue send, so pieces enter the queue in the order the ledger claimed
     /// them (the trainer relies on it to find iteration boundaries).
-    ledger: Mutex<Ledger>,
-    tx: mpsc::Sender<RolloutBatch>,
+    active: Arc<Mutex<Option<Active>>>,
 }
 
 impl LearnerSink {
-    pub fn new(
-        shape: BatchShape,
-        version: VersionCell,
-        ledger: Ledger,
-        tx: mpsc::Sender<RolloutBatch>,
-    ) -> Self {
-        Self { shape, version, ledger: Mutex::new(ledger), tx }
+    /// A sink serving one phase (Phase I's learner).
+    pub fn new(shape: BatchShape, version: VersionCell, ledger: Ledger, tx: mpsc::Sender<Piece>) -> Self {
+        let s = Self::idle(version);
+        *s.active.try_lock().expect("new") = Some(Active { shape, ledger, tx, exact_version: false });
+        s
     }
 
-    fn check(&self, b: &ValidatedBatch) -> Result<(), SinkRejection> {
-        let s = &self.shape;
-        let got = (b.tag.phase, b.obs_mode, b.obs_dim, b.critic_input, b.action_dim, b.steps);
-        let want = (s.phase, s.obs_mode, s.obs_dim, s.critic_input, s.action_dim, s.steps);
+    /// A sink that takes nothing until [`switch`](Self::switch).
+    pub fn idle(version: VersionCell) -> Self {
+        Self { version, active: Arc::new(Mutex::new(None)) }
+    }
+
+    /// From now on take batches of `shape` into `tx` until `ledger` is done. Call from the
+    /// training thread (blocking).
+    pub fn switch(&self, shape: BatchShape, ledger: Ledger, tx: mpsc::Sender<Piece>, exact_version: bool) {
+        *self.active.blocking_lock() = Some(Active { shape, ledger, tx, exact_version });
+    }
+
+    /// Take nothing (between phases and rounds). Blocking, like `switch`.
+    pub fn close(&self) {
+        *self.active.blocking_lock() = None;
+    }
+
+    fn check(&self, a: &Active, b: &ValidatedBatch) -> Result<(), SinkRejection> {
+        let s = &a.shape;
+        if b.tag.phase != s.phase {
+            return Err(SinkRejection::Unavailable(format!(
+                "batch of phase {:?}, the learner is in phase {:?}",
+                b.tag.phase, s.phase
+            )));
+        }
+        if a.exact_version && b.tag.policy_version != self.version.get() {
+            return Err(SinkRejection::Unavailable(format!(
+                "batch of policy v{}, this round collects with v{} only",
+                b.tag.policy_version,
+                self.version.get()
+            )));
+        }
+        let got = (b.obs_mode, b.obs_dim, b.critic_input, b.action_dim, b.steps);
+        let want = (s.obs_mode, s.obs_dim, s.critic_input, s.action_dim, s.steps);
         if got != want {
             return Err(SinkRejection::Mismatch(format!(
-                "batch is (phase, obs, obs_dim, critic, action_dim, T) = {got:?}, the learner trains {want:?}"
+                "batch is (obs, obs_dim, critic, action_dim, T) = {got:?}, the learner trains {want:?}"
             )));
+        }
+        if s.phase == Phase::Il && b.teacher_actions.is_none() {
+            return Err(SinkRejection::Mismatch("an imitation batch needs teacher labels".into()));
         }
         Ok(())
     }
@@ -59,13 +111,21 @@ impl BatchSink for LearnerSink {
     }
 
     async fn accept(&self, batch: ValidatedBatch) -> Result<Accepted, SinkRejection> {
-        self.check(&batch)?;
-        let mut ledger = self.ledger.lock().await;
-        let Some((envs, steps)) = ledger.claim(batch.envs) else {
+        let mut guard = self.active.lock().await;
+        let Some(active) = guard.as_mut() else {
+            return Err(SinkRejection::Unavailable("the learner is between phases".into()));
+        };
+        self.check(active, &batch)?;
+        let Some((envs, steps)) = active.ledger.claim(batch.envs) else {
             return Err(SinkRejection::Unavailable("the phase budget is reached".into()));
         };
-        let piece = to_rollout(&batch, Cut { envs, steps });
-        if self.tx.send(piece).await.is_err() {
+        let cut = Cut { envs, steps };
+        let piece = if active.shape.phase == Phase::Il {
+            Piece::Labelled(LabelledPiece::from_batch(&batch, cut))
+        } else {
+            Piece::Rollout(to_rollout(&batch, cut))
+        };
+        if active.tx.send(piece).await.is_err() {
             // Claimed but not delivered: the trainer is gone, and nothing it did not train on is
             // reported as accepted.
             return Err(SinkRejection::Unavailable("the learner has stopped taking batches".into()));

@@ -10,13 +10,14 @@ use crate::error::LearnerError;
 use crate::rollout::{RolloutBatch, RolloutSource, SourceSpec};
 use crate::service::hub::PolicyHub;
 use crate::service::merge::merge_columns;
+use crate::service::sink::Piece;
 
 pub struct GrpcSource {
     spec: SourceSpec,
     phase: proto::Phase,
     obs_mode: ObsMode,
     history_len: usize,
-    rx: mpsc::Receiver<RolloutBatch>,
+    rx: mpsc::Receiver<Piece>,
     version: VersionCell,
     hub: PolicyHub,
     pieces: Vec<RolloutBatch>,
@@ -26,7 +27,7 @@ impl GrpcSource {
     pub fn new(
         spec: SourceSpec,
         (phase, obs_mode, history_len): (proto::Phase, ObsMode, usize),
-        rx: mpsc::Receiver<RolloutBatch>,
+        rx: mpsc::Receiver<Piece>,
         version: VersionCell,
         hub: PolicyHub,
     ) -> Self {
@@ -42,7 +43,7 @@ impl RolloutSource for GrpcSource {
     /// Publishes the weights (a repeated version is already out). The version cell moves first, so an actor that already fetched the
     /// new version can never be told that its batches come from the future.
     fn set_policy(&mut self, policy: &Policy, version: u64) -> Result<(), LearnerError> {
-        if version == self.hub.current().version {
+        if version == self.hub.current().version && self.hub.has_policy() {
             return Ok(());
         }
         let dims = (policy.obs_dim() / self.history_len.max(1), self.history_len, policy.action_dim());
@@ -58,10 +59,13 @@ impl RolloutSource for GrpcSource {
         self.pieces.clear();
         let mut cols = 0;
         while cols < self.spec.n_envs {
-            let piece = self
-                .rx
-                .blocking_recv()
-                .ok_or_else(|| LearnerError::Source("the ingest service has stopped".into()))?;
+            let piece = match self.rx.blocking_recv() {
+                Some(Piece::Rollout(p)) => p,
+                Some(Piece::Labelled(_)) => {
+                    return Err(LearnerError::Source("a labelled imitation piece in a PPO phase".into()));
+                }
+                None => return Err(LearnerError::Source("the ingest service has stopped".into())),
+            };
             cols += piece.n_envs;
             self.pieces.push(piece);
         }

@@ -1,0 +1,81 @@
+//! Evaluating the learner's current policy with the run's protocol (`sim::evaluate` through the
+//! learner crate), whatever the phase: the teacher on the privileged state with `teacher.eval`,
+//! a student on its corner history with `rl.eval` (the protocol of Algorithm 1's r_init and
+//! r_rollout) when the plan fine-tunes, else `il.eval`.
+
+use learner::ActorInput;
+use policy::Policy;
+use policy::burn::tensor::Device;
+use proto::v1::policy_service_client::PolicyServiceClient;
+use proto::v1::{Evaluation, GetPolicyRequest, ObsMode, Phase};
+use serde_json::json;
+use transport::{AuthChannel, ClientConfig};
+
+use crate::config::RunConfig;
+use crate::error::CoordinatorError;
+
+/// The lowercase phase name used in the run log.
+pub fn phase_name(p: Phase) -> &'static str {
+    match p {
+        Phase::Teacher => "teacher",
+        Phase::Il => "il",
+        Phase::Rl => "rl",
+        Phase::Eval => "eval",
+        Phase::Unspecified => "unspecified",
+    }
+}
+
+/// Evaluates the policy the learner serves now (off the async runtime).
+pub async fn evaluate(
+    cfg: &RunConfig,
+    policy: &mut PolicyServiceClient<AuthChannel>,
+    client: &ClientConfig,
+    at_samples: u64,
+) -> Result<Evaluation, CoordinatorError> {
+    let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: None })).await;
+    let snap = snap.map_err(|s| CoordinatorError::LearnerRpc(s.to_string()))?.into_inner();
+    if snap.unchanged {
+        return Err(CoordinatorError::LearnerRpc("the learner has no policy to evaluate yet".into()));
+    }
+    let cfg = cfg.clone();
+    let (phase, version) = (snap.phase(), snap.version);
+    let student = snap.obs_mode() != ObsMode::State;
+    let report = tokio::task::spawn_blocking(move || -> Result<sim::EvalReport, CoordinatorError> {
+        let policy =
+            Policy::from_bytes(&snap.weights, &Device::flex()).map_err(learner::LearnerError::from)?;
+        let mut env = cfg.teacher.env.clone();
+        let (input, protocol) = if student {
+            env.student_obs = true;
+            env.history = snap.history_len as usize;
+            let protocol = if cfg.plan.rl.is_some() { &cfg.rl.eval } else { &cfg.il.eval };
+            (ActorInput::StudentCorners, *protocol)
+        } else {
+            env.student_obs = false;
+            (ActorInput::Teacher, cfg.teacher.eval)
+        };
+        let track = sim::Track::builtin(&env.track).map_err(|e| learner::LearnerError::Sim(e.to_string()))?;
+        Ok(learner::evaluate_policy(&policy, input, &env, track, &protocol)?)
+    })
+    .await
+    .map_err(|e| CoordinatorError::LearnerRpc(format!("evaluation task: {e}")))??;
+    Ok(Evaluation {
+        phase: phase.into(),
+        policy_version: version,
+        at_samples,
+        episodes: report.trials as u32,
+        success_rate: report.success_rate,
+        mean_gate_error: report.mean_gate_error.unwrap_or(f64::NAN),
+        mean_lap_time: report.lap_time.unwrap_or(f64::NAN),
+        mean_return: report.mean_return,
+        unix_time_ms: crate::run::unix_ms(),
+    })
+}
+
+pub fn eval_json(e: &Evaluation) -> serde_json::Value {
+    let finite = |x: f64| if x.is_finite() { json!(x) } else { serde_json::Value::Null };
+    json!({
+        "phase": phase_name(e.phase()), "policy_version": e.policy_version, "at_samples": e.at_samples,
+        "episodes": e.episodes, "success_rate": e.success_rate, "mean_gate_error": finite(e.mean_gate_error),
+        "mean_lap_time": finite(e.mean_lap_time), "mean_return": e.mean_return,
+    })
+}
