@@ -84,12 +84,33 @@ fn train_with_two_actors_meets_the_budget_exactly_and_writes_mcap() {
     // The MCAP file reads back with its channels and schemas.
     let bytes = std::fs::read(run.join("run.mcap")).unwrap();
     let mut topics = std::collections::BTreeMap::new();
+    let (mut scene_ids, mut tf_frames) =
+        (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         let schema = m.channel.schema.as_ref().map(|s| (s.name.clone(), s.encoding.clone())).unwrap();
         assert_eq!(m.channel.message_encoding, "json");
-        let _: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON message");
+        let v: serde_json::Value = serde_json::from_slice(&m.data).expect("JSON message");
+        match m.channel.topic.as_str() {
+            "/eval/scene" => {
+                for e in v["entities"].as_array().unwrap() {
+                    scene_ids.insert(e["id"].as_str().unwrap().to_string());
+                }
+            }
+            "/eval/tf" => {
+                assert_eq!(v["parent_frame_id"], "world");
+                tf_frames.insert(v["child_frame_id"].as_str().unwrap().to_string());
+            }
+            _ => {}
+        }
         topics.insert(m.channel.topic.clone(), schema);
+    }
+    // The track's gates, and per recorded evaluation trial a path and a moving drone frame.
+    assert!(scene_ids.contains("gate_0"), "{scene_ids:?}");
+    let paths: Vec<&String> = scene_ids.iter().filter(|id| id.starts_with("path_")).collect();
+    assert!(!paths.is_empty(), "{scene_ids:?}");
+    for p in paths {
+        assert!(tf_frames.contains(p.trim_start_matches("path_")), "{p} has no transforms: {tf_frames:?}");
     }
     let want = [
         ("/config", "bootfly.RunConfig"),
@@ -99,6 +120,8 @@ fn train_with_two_actors_meets_the_budget_exactly_and_writes_mcap() {
         ("losses/policy_loss", "bootfly.Scalar"),
         ("charts/SPS", "bootfly.Scalar"),
         ("perf/update_s", "bootfly.Scalar"),
+        ("/eval/scene", "foxglove.SceneUpdate"),
+        ("/eval/tf", "foxglove.FrameTransform"),
     ];
     for (topic, schema) in want {
         let got = topics.get(topic).unwrap_or_else(|| panic!("no {topic} in {:?}", topics.keys()));

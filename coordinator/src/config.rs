@@ -29,6 +29,9 @@ pub struct PlanConfig {
     pub rl: Option<RlMethod>,
     /// H, the student's history length (`[student]` must take H corner frames).
     pub history: usize,
+    /// Trials of every evaluation whose flights go into the run log (Foxglove scene and
+    /// transforms; 0: none).
+    pub eval_flights: usize,
 }
 
 impl Default for PlanConfig {
@@ -40,6 +43,7 @@ impl Default for PlanConfig {
             il: None,
             rl: None,
             history: 32,
+            eval_flights: 2,
         }
     }
 }

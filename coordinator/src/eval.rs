@@ -9,6 +9,7 @@ use policy::burn::tensor::Device;
 use proto::v1::policy_service_client::PolicyServiceClient;
 use proto::v1::{Evaluation, GetPolicyRequest, ObsMode, Phase};
 use serde_json::json;
+use sim::Flight;
 use transport::{AuthChannel, ClientConfig};
 
 use crate::config::RunConfig;
@@ -31,7 +32,7 @@ pub async fn evaluate(
     policy: &mut PolicyServiceClient<AuthChannel>,
     client: &ClientConfig,
     at_samples: u64,
-) -> Result<Evaluation, CoordinatorError> {
+) -> Result<(Evaluation, Vec<Flight>), CoordinatorError> {
     let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: None })).await;
     let snap = snap.map_err(|s| CoordinatorError::LearnerRpc(s.to_string()))?.into_inner();
     if snap.unchanged {
@@ -40,7 +41,8 @@ pub async fn evaluate(
     let cfg = cfg.clone();
     let (phase, version) = (snap.phase(), snap.version);
     let student = snap.obs_mode() != ObsMode::State;
-    let report = tokio::task::spawn_blocking(move || -> Result<sim::EvalReport, CoordinatorError> {
+    let flights = cfg.plan.eval_flights;
+    let evaluated = tokio::task::spawn_blocking(move || -> Result<_, CoordinatorError> {
         let policy =
             Policy::from_bytes(&snap.weights, &Device::flex()).map_err(learner::LearnerError::from)?;
         let mut env = cfg.teacher.env.clone();
@@ -54,11 +56,12 @@ pub async fn evaluate(
             (ActorInput::Teacher, cfg.teacher.eval)
         };
         let track = sim::Track::builtin(&env.track).map_err(|e| learner::LearnerError::Sim(e.to_string()))?;
-        Ok(learner::evaluate_policy(&policy, input, &env, track, &protocol)?)
+        Ok(learner::evaluate_policy_recorded(&policy, input, &env, track, &protocol, flights)?)
     })
     .await
     .map_err(|e| CoordinatorError::LearnerRpc(format!("evaluation task: {e}")))??;
-    Ok(Evaluation {
+    let (report, flights) = evaluated;
+    let e = Evaluation {
         phase: phase.into(),
         policy_version: version,
         at_samples,
@@ -68,7 +71,8 @@ pub async fn evaluate(
         mean_lap_time: report.lap_time.unwrap_or(f64::NAN),
         mean_return: report.mean_return,
         unix_time_ms: crate::run::unix_ms(),
-    })
+    };
+    Ok((e, flights))
 }
 
 pub fn eval_json(e: &Evaluation) -> serde_json::Value {

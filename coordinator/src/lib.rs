@@ -7,7 +7,8 @@
 //! - [`CoordinatorService`]: `ActorService` (register, heartbeat) and `StatusService`
 //!   (`GetStatus`, `WatchStatus`).
 //! - [`RunLog`]: one MCAP file per run (resolved config, `charts/…`/`losses/…`/`perf/…` metrics,
-//!   evaluation summaries, status snapshots), JSON messages with JSON schemas.
+//!   evaluation summaries, status snapshots, and evaluation flights as `foxglove.SceneUpdate` /
+//!   `foxglove.FrameTransform`), JSON messages with JSON schemas.
 //! - [`run`](run::run): polls the learner's progress (budgets come from what the learner
 //!   accepted), evaluates the current policy every K samples and at the phase end with
 //!   `sim::evaluate`, and ends the run.
@@ -20,6 +21,7 @@ mod eval;
 mod mcap_log;
 mod registry;
 pub mod run;
+mod scene;
 mod service;
 
 pub use config::{PlanConfig, RunConfig, ServiceSection, first_phase};

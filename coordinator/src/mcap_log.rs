@@ -31,7 +31,7 @@ pub struct RunLog {
     channels: HashMap<String, (u16, u32)>,
 }
 
-fn now_ns() -> u64 {
+pub fn now_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
@@ -46,12 +46,23 @@ impl RunLog {
         })
     }
 
-    /// Writes `value` as JSON on `topic`, registering schema and channel on first use.
+    /// Writes `value` as JSON on `topic` now, registering schema and channel on first use.
     pub fn write(
         &mut self,
         topic: &str,
         schema: (&'static str, &'static str),
         value: &serde_json::Value,
+    ) -> Result<(), CoordinatorError> {
+        self.write_at(topic, schema, value, now_ns())
+    }
+
+    /// [`RunLog::write`] with log time `t` (ns since the Unix epoch), e.g. a replayed flight's.
+    pub fn write_at(
+        &mut self,
+        topic: &str,
+        schema: (&'static str, &'static str),
+        value: &serde_json::Value,
+        t: u64,
     ) -> Result<(), CoordinatorError> {
         let schema_id = match self.schemas.get(schema.0) {
             Some(&id) => id,
@@ -67,7 +78,6 @@ impl RunLog {
         }
         let (channel_id, seq) = self.channels.get_mut(topic).expect("inserted above");
         *seq += 1;
-        let t = now_ns();
         let header = mcap::records::MessageHeader {
             channel_id: *channel_id,
             sequence: *seq,

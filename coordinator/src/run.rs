@@ -28,7 +28,8 @@ use transport::{AuthChannel, AuthToken, ClientConfig, GrpcServer, ServerConfig};
 use crate::config::RunConfig;
 use crate::error::CoordinatorError;
 use crate::eval::{eval_json, evaluate, phase_name};
-use crate::mcap_log::{CONFIG_SCHEMA, EVAL_SCHEMA, RunLog, SCALAR_SCHEMA, STATUS_SCHEMA};
+use crate::mcap_log::{CONFIG_SCHEMA, EVAL_SCHEMA, RunLog, SCALAR_SCHEMA, STATUS_SCHEMA, now_ns};
+use crate::scene::{SCENE_SCHEMA, TF_SCHEMA, flight_transforms, flights_update, gates_update};
 use crate::service::CoordinatorService;
 
 pub struct CoordinatorOptions {
@@ -207,8 +208,24 @@ struct Driver<'a> {
 
 impl Driver<'_> {
     async fn eval_now(&mut self, c: &mut Clients, at: u64) -> Result<Evaluation, CoordinatorError> {
-        let e = evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
+        let t0 = now_ns();
+        let (e, flights) = evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
         self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
+        if !flights.is_empty() {
+            if self.evals.is_empty() {
+                let track = sim::Track::builtin(&self.cfg.teacher.env.track).map_err(|err| {
+                    CoordinatorError::Config { key: "teacher.env.track".into(), reason: err.to_string() }
+                })?;
+                self.log.write_at("/eval/scene", SCENE_SCHEMA, &gates_update(&track, t0), t0)?;
+            }
+            let paths = flights_update(&flights, e.policy_version, t0);
+            self.log.write_at("/eval/scene", SCENE_SCHEMA, &paths, t0)?;
+            for f in &flights {
+                for (t, tf) in flight_transforms(f, e.policy_version, t0) {
+                    self.log.write_at("/eval/tf", TF_SCHEMA, &tf, t)?;
+                }
+            }
+        }
         self.evals.push(e);
         Ok(e)
     }

@@ -1,7 +1,7 @@
 //! Running a [`Policy`] through the simulator's evaluation protocol (DESIGN §7).
 
 use policy::Policy;
-use sim::{BatchPolicy, EnvConfig, EvalConfig, EvalReport, Track, VecEnv};
+use sim::{BatchPolicy, EnvConfig, EvalConfig, EvalReport, Flight, Track, VecEnv};
 
 use crate::error::LearnerError;
 use crate::vec_source::ActorInput;
@@ -30,6 +30,18 @@ pub fn evaluate_policy(
     track: Track,
     eval: &EvalConfig,
 ) -> Result<EvalReport, LearnerError> {
+    evaluate_policy_recorded(policy, input, env_cfg, track, eval, 0).map(|(report, _)| report)
+}
+
+/// [`evaluate_policy`], also recording the flights of the first `record` trials.
+pub fn evaluate_policy_recorded(
+    policy: &Policy,
+    input: ActorInput,
+    env_cfg: &EnvConfig,
+    track: Track,
+    eval: &EvalConfig,
+    record: usize,
+) -> Result<(EvalReport, Vec<Flight>), LearnerError> {
     let mut cfg = env_cfg.clone();
     cfg.student_obs = input == ActorInput::StudentCorners;
     let want = input.obs_dim(&cfg);
@@ -40,5 +52,6 @@ pub fn evaluate_policy(
         });
     }
     let mut actor = MeanActor { policy, input };
-    sim::evaluate(&cfg, track, eval, &mut actor).map_err(|e| LearnerError::Sim(e.to_string()))
+    sim::evaluate_recorded(&cfg, track, eval, &mut actor, record)
+        .map_err(|e| LearnerError::Sim(e.to_string()))
 }

@@ -40,7 +40,7 @@ pub mod teacher;
 pub mod vec_source;
 
 pub use error::LearnerError;
-pub use eval::evaluate_policy;
+pub use eval::{evaluate_policy, evaluate_policy_recorded};
 pub use ppo::{PpoConfig, PpoHyper, PpoLearner, UpdateStats};
 pub use rollout::{BatchMeta, EpisodeInfo, RolloutBatch, RolloutSource, SourceSpec};
 pub use teacher::{TeacherConfig, TeacherOutcome, TrainOptions};

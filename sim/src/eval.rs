@@ -137,20 +137,58 @@ pub fn evaluate(
     eval: &EvalConfig,
     policy: &mut impl BatchPolicy,
 ) -> Result<EvalReport, SimError> {
+    evaluate_recorded(cfg, track, eval, policy, 0).map(|(report, _)| report)
+}
+
+/// One trial's flown path: the drone's pose at the start and after every control step until its
+/// episode ended (for run logs and 3D viewers).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Flight {
+    pub env_index: usize,
+    /// s between poses (the control period)
+    pub dt: f64,
+    /// world-frame position (m) and attitude quaternion q_WB as (w, x, y, z)
+    pub poses: Vec<([f64; 3], [f64; 4])>,
+}
+
+/// [`evaluate`], also recording the flights of the first `record` trials (fewer if there are
+/// fewer trials). Recording does not change what is flown.
+pub fn evaluate_recorded(
+    cfg: &EnvConfig,
+    track: Track,
+    eval: &EvalConfig,
+    policy: &mut impl BatchPolicy,
+    record: usize,
+) -> Result<(EvalReport, Vec<Flight>), SimError> {
     if eval.trials == 0 {
         return Err(SimError::Invalid { key: "eval.trials".into(), reason: "must be >= 1".into() });
     }
     let env_cfg = eval_env_config(cfg, eval);
     let mut venv = VecEnv::with_track(&env_cfg, track, eval.trials, eval.seed)?.single_episode();
+    let record = record.min(eval.trials);
+    let pose = |venv: &VecEnv, i: usize| {
+        let s = venv.envs()[i].state();
+        let q = s.attitude;
+        ([s.position.x, s.position.y, s.position.z], [q.w, q.i, q.j, q.k])
+    };
+    let mut flights: Vec<Flight> =
+        (0..record).map(|i| Flight { env_index: i, dt: env_cfg.dt(), poses: vec![pose(&venv, i)] }).collect();
     let mut actions = vec![0.0f32; eval.trials * 4];
     let mut episodes = Vec::with_capacity(eval.trials);
+    let mut was_done = vec![false; record];
     while !venv.all_done() {
         policy.act(&venv, &mut actions);
         venv.step(&actions);
+        for (f, done) in flights.iter_mut().zip(&mut was_done) {
+            if !*done {
+                f.poses.push(pose(&venv, f.env_index));
+                *done = venv.done()[f.env_index];
+            }
+        }
         venv.drain_episodes_into(&mut episodes);
     }
     episodes.sort_by_key(|e| e.env_index);
-    Ok(EvalReport::from_episodes(episodes))
+    Ok((EvalReport::from_episodes(episodes), flights))
 }
 
 /// Counts of every crash cause, zeros included (for tables with fixed columns).

@@ -30,7 +30,10 @@ pub use camera::{Camera, CameraConfig};
 pub use controller::Command;
 pub use dynamics::QuadState;
 pub use env::{CrashCause, Disturbances, Env, EnvConfig, EnvShared, EpisodeStats, Outcome, StepResult};
-pub use eval::{BatchPolicy, EvalConfig, EvalReport, crash_cause_columns, eval_env_config, evaluate};
+pub use eval::{
+    BatchPolicy, EvalConfig, EvalReport, Flight, crash_cause_columns, eval_env_config, evaluate,
+    evaluate_recorded,
+};
 pub use observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
 pub use pilot::ScriptedPilot;
 pub use randomization::RandomizationConfig;

@@ -23,3 +23,33 @@ fn scripted_pilot_flies_laps_on_every_track() {
         assert!(r.mean_gate_error.unwrap() < 0.75, "{track}: {}", r.summary());
     }
 }
+
+#[test]
+fn recorded_flights_follow_the_trials_without_changing_them() {
+    let cfg = EnvConfig { track: "kidney".into(), ..EnvConfig::default() };
+    let eval = EvalConfig { trials: 6, max_laps: 1, max_steps: 400, seed: 3, ..EvalConfig::default() };
+    let pilot = ScriptedPilot::default();
+    let mut act = |v: &VecEnv, a: &mut [f32]| pilot.act_batch(v, a);
+    let track = || Track::builtin("kidney").unwrap();
+    let plain = evaluate(&cfg, track(), &eval, &mut act).unwrap();
+    let (report, flights) = sim::evaluate_recorded(&cfg, track(), &eval, &mut act, 2).unwrap();
+    assert_eq!(report, plain);
+    assert_eq!(flights.len(), 2);
+    for f in &flights {
+        let ep = &report.episodes[f.env_index];
+        // the start pose, then one per step of the episode
+        assert_eq!(f.poses.len(), ep.length as usize + 1, "trial {}", f.env_index);
+        assert!((f.dt - 1.0 / 60.0).abs() < 1e-12);
+        for (p, q) in &f.poses {
+            let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+            assert!((n - 1.0).abs() < 1e-9 && p.iter().all(|x| x.is_finite()));
+        }
+        // consecutive poses are one control step of flight apart (< 30 m/s)
+        for w in f.poses.windows(2) {
+            let d: f64 = (0..3).map(|k| (w[1].0[k] - w[0].0[k]).powi(2)).sum::<f64>().sqrt();
+            assert!(d < 30.0 * f.dt, "jump of {d} m");
+        }
+    }
+    let (_, none) = sim::evaluate_recorded(&cfg, track(), &eval, &mut act, 0).unwrap();
+    assert!(none.is_empty());
+}
