@@ -12,7 +12,8 @@ use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
 use support::{
-    BIN, Kill, accepted_in, log_of, poll, spawn, start_coordinator, start_learner, temp_dir, wait_exit,
+    BIN, Kill, accepted_in, log_of, poll, spawn, start_coordinator, start_coordinator_on, start_learner,
+    temp_dir, wait_exit,
 };
 
 /// 16 envs × 32 steps per update; actors bring 8 envs each.
@@ -217,11 +218,10 @@ fn a_non_loopback_bind_without_a_token_is_refused() {
     assert!(stderr.contains("listen") && stderr.contains("token"), "{stderr}");
 }
 
-#[test]
-fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
-    let dir = temp_dir("three-phase");
+/// A tiny teacher → DAgger → ours plan of the default corner student, 2048 samples per phase:
+/// the point is the plumbing, not the skill.
+fn three_phase_config(dir: &Path) -> PathBuf {
     let cfg = tiny_config(&dir, 2048);
-    // Tiny phases of the default corner student: the point is the plumbing, not the skill.
     let text = std::fs::read_to_string(&cfg)
         .unwrap()
         .replace("[plan]\n", "[plan]\nil = \"dagger\"\nrl = \"ours\"\n")
@@ -248,6 +248,13 @@ max_laps = 1
 max_steps = 120
 ";
     std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
+#[test]
+fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
+    let dir = temp_dir("three-phase");
+    let cfg = three_phase_config(&dir);
     let run = dir.join("run");
     let args =
         ["train", "--config", cfg.to_str().unwrap(), "--actors", "2", "--run-dir", run.to_str().unwrap()];
@@ -304,4 +311,46 @@ fn strip_ansi(s: &str) -> String {
         }
     }
     out
+}
+
+#[test]
+fn a_restarted_coordinator_resumes_the_plan_where_the_learner_is() {
+    let dir = temp_dir("restart-coordinator");
+    let cfg = three_phase_config(&dir);
+    // A longer last phase, so that the kill lands before the end.
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[rl]\ntotal_steps = 2048", "[rl]\ntotal_steps = 8192");
+    std::fs::write(&cfg, text).unwrap();
+    let (learner, laddr) = start_learner(&dir, &cfg, "127.0.0.1:0");
+    let (mut coord, caddr) = start_coordinator(&dir, &cfg, &laddr);
+    let mut kids = Kill(vec![learner]);
+    for i in 0..2 {
+        kids.0.push(spawn(&["actor", "--coordinator", &caddr], &dir.join(format!("actor-{i}.log"))));
+    }
+    poll(Duration::from_secs(120), "the teacher phase to be evaluated and released", || {
+        strip_ansi(&log_of(&dir.join("coordinator.log")))
+            .contains("phase done phase=\"teacher\"")
+            .then_some(())
+    });
+    coord.kill().unwrap(); // SIGKILL: no chance to write anything more
+    coord.wait().unwrap();
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("coordinator.json")).unwrap()).unwrap();
+    assert_eq!(state["restarts"], 0);
+    assert!(!state["done"].as_array().unwrap().is_empty(), "{state}");
+
+    let (mut coord2, _) = start_coordinator_on(&dir, &cfg, &laddr, &caddr, "coordinator-2.log");
+    let status = wait_exit(&mut coord2, Duration::from_secs(240), "the restarted coordinator to finish");
+    let log = strip_ansi(&log_of(&dir.join("coordinator-2.log")));
+    assert!(status.success(), "{log}");
+    assert!(log.contains("resuming the run"), "{log}");
+    // Every phase's budget, counted by the learner, the teacher's included.
+    assert!(log.contains("run finished: 12288/12288 samples"), "{log}");
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("coordinator.json")).unwrap()).unwrap();
+    assert_eq!(state["restarts"], 1);
+    assert_eq!(state["done"].as_array().unwrap().len(), 3, "{state}");
+    // The first start's log is kept; the second start wrote its own segment.
+    assert!(dir.join("run.mcap").is_file() && dir.join("run.1.mcap").is_file());
 }

@@ -13,8 +13,12 @@
 //!   accepted), evaluates the current policy every K samples and at the phase end with
 //!   `sim::evaluate`, and ends the run.
 //!
+//! - `checkpoint`: `coordinator.json` (run id, phases released, evaluations); a restarted
+//!   coordinator resumes the run, follows the learner's phase and writes a new MCAP segment.
+//!
 //! Invariant: the coordinator never counts samples itself; every budget number is the learner's.
 
+mod checkpoint;
 mod config;
 mod error;
 mod eval;

@@ -9,7 +9,7 @@
 //! α = `AdaptiveState::ratio` (the in-process code's guard for r_init ≤ 0).
 
 use std::future::Future;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
@@ -25,6 +25,7 @@ use serde_json::json;
 use tokio::net::TcpListener;
 use transport::{AuthChannel, AuthToken, ClientConfig, GrpcServer, ServerConfig};
 
+use crate::checkpoint::{self, CoordinatorState, SavedEval};
 use crate::config::RunConfig;
 use crate::error::CoordinatorError;
 use crate::eval::{eval_json, evaluate, phase_name};
@@ -124,11 +125,26 @@ pub async fn run(
     cfg.validate()?;
     std::fs::create_dir_all(&opts.run_dir)
         .map_err(|source| CoordinatorError::Io { path: opts.run_dir.display().to_string(), source })?;
-    let mcap_path = opts.run_dir.join("run.mcap");
+    // A restarted coordinator continues the run's bookkeeping; the learner holds the counts.
+    let saved = CoordinatorState::load(&opts.run_dir)?;
+    let restarts = saved.as_ref().map_or(0, |s| s.restarts + 1);
+    let mcap_path = checkpoint::mcap_path(&opts.run_dir, restarts);
     let mut log = RunLog::create(&mcap_path)?;
     log.write("/config", CONFIG_SCHEMA, &serde_json::to_value(&cfg).unwrap_or_default())?;
 
-    let run_id = format!("{}-{}", cfg.plan.name, unix_ms());
+    let run_id =
+        saved.as_ref().map_or_else(|| format!("{}-{}", cfg.plan.name, unix_ms()), |s| s.run_id.clone());
+    if let Some(s) = &saved {
+        tracing::info!(
+            run_id,
+            restarts,
+            phases_done = s.done.len(),
+            evaluations = s.evals.len(),
+            "resuming the run"
+        );
+    }
+    let (done, evals) =
+        saved.map_or_else(Default::default, |s| (s.done, s.evals.iter().map(Evaluation::from).collect()));
     let plan = cfg.phases();
     let svc = CoordinatorService::new(
         cfg.clone(),
@@ -156,8 +172,10 @@ pub async fn run(
         log: &mut log,
         run_id: &run_id,
         plan: plan.clone(),
-        done: Vec::new(),
-        evals: Vec::new(),
+        run_dir: &opts.run_dir,
+        restarts,
+        done,
+        evals,
         cursor: 0,
         next_eval: Vec::new(),
         r_init: None,
@@ -194,6 +212,9 @@ struct Driver<'a> {
     log: &'a mut RunLog,
     run_id: &'a str,
     plan: Vec<PhaseProgress>,
+    run_dir: &'a Path,
+    /// Earlier starts of the coordinator for this run.
+    restarts: u32,
     /// Finished phases and their accepted samples.
     done: Vec<(i32, u64)>,
     evals: Vec<Evaluation>,
@@ -227,7 +248,39 @@ impl Driver<'_> {
             }
         }
         self.evals.push(e);
+        self.save()?;
         Ok(e)
+    }
+
+    /// The checkpoint (see [`checkpoint`]).
+    fn save(&self) -> Result<(), CoordinatorError> {
+        let state = CoordinatorState {
+            run_id: self.run_id.to_string(),
+            restarts: self.restarts,
+            done: self.done.clone(),
+            evals: self.evals.iter().map(SavedEval::from).collect(),
+        };
+        state.save(self.run_dir)
+    }
+
+    /// Follows the learner after a coordinator restart: phases before the learner's current one
+    /// are finished (the earlier coordinator evaluated them), and actors roll out the learner's
+    /// phase.
+    fn sync_phase(&mut self, p: &LearnerProgress) {
+        if p.phase_done {
+            return;
+        }
+        if let Some(i) = p.phases.iter().position(|q| q.phase == p.phase) {
+            for q in &p.phases[..i] {
+                if !self.done.iter().any(|d| d.0 == q.phase) {
+                    self.done.push((q.phase, q.accepted_samples));
+                }
+            }
+        }
+        if self.svc.current_phase() != p.phase() {
+            tracing::info!(phase = phase_name(p.phase()), "following the learner's phase");
+            self.svc.set_phase(p.phase());
+        }
     }
 
     /// Answers the learner's α request (Algorithm 1, lines 2 and 7–8).
@@ -303,6 +356,7 @@ impl Driver<'_> {
             if p.phase == 0 {
                 continue;
             }
+            self.sync_phase(&p);
             let ingest = c
                 .ingest
                 .get_ingest_stats(c.cfg.unary(GetIngestStatsRequest {}))
@@ -332,6 +386,7 @@ impl Driver<'_> {
                 if !self.done.iter().any(|d| d.0 == p.phase) {
                     self.eval_now(c, p.accepted_samples).await?;
                     self.done.push((p.phase, p.accepted_samples));
+                    self.save()?;
                     tracing::info!(
                         phase = phase_name(p.phase()),
                         accepted = p.accepted_samples,

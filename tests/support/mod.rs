@@ -86,12 +86,25 @@ pub fn start_learner(dir: &Path, cfg: &Path, listen: &str) -> (Child, String) {
     (c, addr)
 }
 
-/// `bootfly coordinator` for the learner at `learner`, run dir `dir`.
+/// `bootfly coordinator` for the learner at `learner`, run dir `dir`, on a free port.
 pub fn start_coordinator(dir: &Path, cfg: &Path, learner: &str) -> (Child, String) {
+    start_coordinator_on(dir, cfg, learner, "127.0.0.1:0", "coordinator.log")
+}
+
+/// [`start_coordinator`] listening on `listen` (a restart on the address the actors know), its
+/// output in `dir/log`.
+pub fn start_coordinator_on(
+    dir: &Path,
+    cfg: &Path,
+    learner: &str,
+    listen: &str,
+    log: &str,
+) -> (Child, String) {
     let caddr = dir.join("coordinator.addr");
-    let args = ["coordinator", "--config", &arg(cfg), "--learner", learner, "--listen", "127.0.0.1:0"];
+    let _ = std::fs::remove_file(&caddr);
+    let args = ["coordinator", "--config", &arg(cfg), "--learner", learner, "--listen", listen];
     let rest = ["--run-dir", &arg(dir), "--addr-file", &arg(&caddr)];
-    let c = spawn(&[&args[..], &rest[..]].concat(), &dir.join("coordinator.log"));
+    let c = spawn(&[&args[..], &rest[..]].concat(), &dir.join(log));
     let addr = poll(Duration::from_secs(30), "coordinator address", || std::fs::read_to_string(&caddr).ok());
     (c, addr)
 }
