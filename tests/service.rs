@@ -221,7 +221,7 @@ fn a_non_loopback_bind_without_a_token_is_refused() {
 /// A tiny teacher → DAgger → ours plan of the default corner student, 2048 samples per phase:
 /// the point is the plumbing, not the skill.
 fn three_phase_config(dir: &Path) -> PathBuf {
-    let cfg = tiny_config(&dir, 2048);
+    let cfg = tiny_config(dir, 2048);
     let text = std::fs::read_to_string(&cfg)
         .unwrap()
         .replace("[plan]\n", "[plan]\nil = \"dagger\"\nrl = \"ours\"\n")
