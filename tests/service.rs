@@ -354,3 +354,44 @@ fn a_restarted_coordinator_resumes_the_plan_where_the_learner_is() {
     // The first start's log is kept; the second start wrote its own segment.
     assert!(dir.join("run.mcap").is_file() && dir.join("run.1.mcap").is_file());
 }
+
+#[test]
+fn train_runs_every_connection_over_tls_when_the_environment_says_so() {
+    let dir = temp_dir("tls");
+    let cfg = tiny_config(&dir, 2048);
+    let run = dir.join("run");
+    let tls = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tls");
+    let out = Command::new(BIN)
+        .args([
+            "train",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--actors",
+            "2",
+            "--run-dir",
+            run.to_str().unwrap(),
+        ])
+        .env("BOOTFLY_TLS_CERT", tls.join("server.cert.pem"))
+        .env("BOOTFLY_TLS_KEY", tls.join("server.key.pem"))
+        .env("BOOTFLY_TLS_CA", tls.join("server.cert.pem"))
+        .output()
+        .unwrap();
+    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let log = strip_ansi(&log_of(&run.join("coordinator.log")));
+    assert!(out.status.success(), "{text}\n{log}");
+    assert!(log.contains("run finished: 2048/2048 samples"), "{log}");
+    for server in ["coordinator.log", "learner.log"] {
+        let l = strip_ansi(&log_of(&run.join(server)));
+        assert!(l.contains("gRPC server listening") && l.contains("tls=true"), "{server}: {l}");
+    }
+    // Half a TLS setting is a usage error naming what is missing.
+    let half = Command::new(BIN)
+        .args(["learner", "--config", cfg.to_str().unwrap()])
+        .env("BOOTFLY_TLS_CERT", tls.join("server.cert.pem"))
+        .env_remove("BOOTFLY_TLS_KEY")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&half.stderr);
+    assert_eq!(half.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("BOOTFLY_TLS_KEY"), "{stderr}");
+}

@@ -37,6 +37,8 @@ pub struct CoordinatorOptions {
     /// The learner's address (`host:port`), handed to actors.
     pub learner_addr: String,
     pub token: Option<AuthToken>,
+    /// Serve TLS with this identity (the client config's `tls` is for dialling the learner).
+    pub tls: Option<transport::ServerTls>,
     /// `run.mcap` goes here.
     pub run_dir: PathBuf,
     pub client: ClientConfig,
@@ -152,7 +154,8 @@ pub async fn run(
         build_status(&run_id, &plan, &LearnerProgress::default(), &[], None, false),
     );
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = GrpcServer::new(ServerConfig::default(), opts.token.clone())
+    let server_cfg = ServerConfig { tls: opts.tls.clone(), ..ServerConfig::default() };
+    let server = GrpcServer::new(server_cfg, opts.token.clone())
         .add_service(svc.actor_server())
         .add_service(svc.status_server());
     let serving = tokio::spawn(server.serve(listener, async move {

@@ -1,9 +1,8 @@
 //! `bootfly actor`: a stateless rollout worker.
 
 use clap::Args;
-use transport::ClientConfig;
 
-use super::service_setup::{ctrl_c, token};
+use super::service_setup::{client_config, ctrl_c, token};
 
 #[derive(Args, Debug)]
 pub struct ActorArgs {
@@ -31,7 +30,7 @@ pub fn run(a: ActorArgs) -> anyhow::Result<()> {
         token,
         name: a.name.unwrap_or_else(|| format!("actor-{}", std::process::id())),
         threads: a.threads,
-        client: ClientConfig::default(),
+        client: client_config()?,
     };
     let s = rt.block_on(actor::run(opts, ctrl_c()))?;
     eprintln!("bootfly actor: stopped after {} batches ({} samples)", s.batches_sent, s.samples_sent);

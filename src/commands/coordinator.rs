@@ -4,9 +4,10 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use transport::ClientConfig;
 
-use super::service_setup::{ctrl_c, listen_addr, load_run_config, token, write_addr_file};
+use super::service_setup::{
+    client_config, ctrl_c, listen_addr, load_run_config, server_tls, token, write_addr_file,
+};
 
 #[derive(Args, Debug)]
 pub struct CoordinatorArgs {
@@ -41,8 +42,9 @@ pub fn run(a: CoordinatorArgs) -> anyhow::Result<()> {
         let opts = coordinator::CoordinatorOptions {
             learner_addr: a.learner,
             token,
+            tls: server_tls()?,
             run_dir: a.run_dir,
-            client: ClientConfig::default(),
+            client: client_config()?,
         };
         let out = coordinator::run::run(cfg, opts, listener, ctrl_c()).await.context("coordinator")?;
         eprintln!(

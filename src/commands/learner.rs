@@ -6,7 +6,7 @@ use anyhow::Context;
 use clap::Args;
 use policy::burn::tensor::Device;
 
-use super::service_setup::{ctrl_c, listen_addr, load_run_config, token, write_addr_file};
+use super::service_setup::{ctrl_c, listen_addr, load_run_config, server_tls, token, write_addr_file};
 
 #[derive(Args, Debug)]
 pub struct LearnerArgs {
@@ -28,7 +28,8 @@ pub struct LearnerArgs {
 }
 
 pub fn run(a: LearnerArgs) -> anyhow::Result<()> {
-    let cfg = load_run_config(&a.config)?;
+    let mut cfg = load_run_config(&a.config)?;
+    cfg.learner.tls = server_tls()?;
     let token = token(a.token.as_deref())?;
     let addr = listen_addr(&a.listen, token.as_ref())?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use coordinator::{CoordinatorError, RunConfig};
-use transport::AuthToken;
+use transport::{AuthToken, ClientConfig, ClientTls, ServerTls};
 
 use crate::config_error::ConfigError;
 
@@ -25,6 +25,38 @@ pub fn token(flag: Option<&str>) -> anyhow::Result<Option<AuthToken>> {
     let raw =
         flag.map(str::to_string).or_else(|| std::env::var("BOOTFLY_TOKEN").ok().filter(|t| !t.is_empty()));
     raw.map(|t| AuthToken::new(t).map_err(|e| ConfigError::new("token", e.to_string()).into())).transpose()
+}
+
+/// A non-empty environment variable.
+fn env(name: &str) -> Option<String> {
+    std::env::var(name).ok().filter(|v| !v.is_empty())
+}
+
+/// The server identity from `BOOTFLY_TLS_CERT` and `BOOTFLY_TLS_KEY` (PEM files; both or neither).
+pub fn server_tls() -> anyhow::Result<Option<ServerTls>> {
+    match (env("BOOTFLY_TLS_CERT"), env("BOOTFLY_TLS_KEY")) {
+        (None, None) => Ok(None),
+        (Some(cert), Some(key)) => ServerTls::from_files(Path::new(&cert), Path::new(&key))
+            .map(Some)
+            .map_err(|e| ConfigError::new("BOOTFLY_TLS_CERT", e.to_string()).into()),
+        (Some(_), None) => {
+            Err(ConfigError::new("BOOTFLY_TLS_KEY", "BOOTFLY_TLS_CERT is set: set the key too").into())
+        }
+        (None, Some(_)) => {
+            Err(ConfigError::new("BOOTFLY_TLS_CERT", "BOOTFLY_TLS_KEY is set: set the certificate too")
+                .into())
+        }
+    }
+}
+
+/// The client settings: the defaults, with TLS when `BOOTFLY_TLS_CA` names the PEM file to trust
+/// (`BOOTFLY_TLS_DOMAIN`: the name to verify instead of the dialled host).
+pub fn client_config() -> anyhow::Result<ClientConfig> {
+    let tls = env("BOOTFLY_TLS_CA")
+        .map(|ca| ClientTls::from_file(Path::new(&ca), env("BOOTFLY_TLS_DOMAIN")))
+        .transpose()
+        .map_err(|e| ConfigError::new("BOOTFLY_TLS_CA", e.to_string()))?;
+    Ok(ClientConfig { tls, ..ClientConfig::default() })
 }
 
 /// Parses `--listen` and applies the bind policy: a non-loopback address without a token is a

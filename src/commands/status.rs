@@ -3,9 +3,8 @@
 use clap::Args;
 use proto::v1::status_service_client::StatusServiceClient;
 use proto::v1::{GetStatusRequest, Phase, RunStatus};
-use transport::ClientConfig;
 
-use super::service_setup::token;
+use super::service_setup::{client_config, token};
 
 #[derive(Args, Debug)]
 pub struct StatusArgs {
@@ -81,7 +80,7 @@ pub fn run(a: StatusArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let s = rt.block_on(async {
         let uri = if a.addr.contains("://") { a.addr.clone() } else { format!("http://{}", a.addr) };
-        let cfg = ClientConfig::default();
+        let cfg = client_config()?;
         let ch = transport::client::connect(&uri, &cfg, token.as_ref()).await?;
         let s = StatusServiceClient::new(ch).get_status(cfg.unary(GetStatusRequest {})).await?;
         anyhow::Ok(s.into_inner())

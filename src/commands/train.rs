@@ -11,9 +11,8 @@ use anyhow::{Context, bail};
 use clap::Args;
 use proto::v1::GetStatusRequest;
 use proto::v1::status_service_client::StatusServiceClient;
-use transport::ClientConfig;
 
-use super::service_setup::load_run_config;
+use super::service_setup::{client_config, load_run_config};
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
@@ -140,7 +139,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
 
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let uri = format!("http://{coord_addr}");
-    let ccfg = ClientConfig::default();
+    let ccfg = client_config()?;
     let mut last = None;
     let every = Duration::from_secs_f64(a.progress_every.max(0.1));
     let mut next_print = Instant::now();

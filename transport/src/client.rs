@@ -11,9 +11,14 @@ use crate::error::TransportError;
 pub type AuthChannel = InterceptedService<Channel, BearerInterceptor>;
 
 /// The endpoint for `uri` (e.g. `http://127.0.0.1:50051`) with `cfg` applied.
+/// With `cfg.tls` an `http://` URI is dialled as `https://`.
 pub fn endpoint(uri: &str, cfg: &ClientConfig) -> Result<Endpoint, TransportError> {
-    let ep = Endpoint::from_shared(uri.to_owned())
-        .map_err(|source| TransportError::Endpoint { uri: uri.to_owned(), source })?;
+    let uri = crate::tls::scheme_for(uri, cfg.tls.is_some());
+    let mut ep = Endpoint::from_shared(uri.clone())
+        .map_err(|source| TransportError::Endpoint { uri: uri.clone(), source })?;
+    if let Some(tls) = &cfg.tls {
+        ep = ep.tls_config(tls.config()).map_err(|source| TransportError::Endpoint { uri, source })?;
+    }
     Ok(ep
         .connect_timeout(cfg.connect_timeout)
         .http2_keep_alive_interval(cfg.keepalive_interval)

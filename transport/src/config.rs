@@ -5,6 +5,8 @@ use std::time::Duration;
 
 use tonic::Request;
 
+use crate::tls::{ClientTls, ServerTls};
+
 /// Settings every bootfly server runs with.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ServerConfig {
@@ -26,6 +28,8 @@ pub struct ServerConfig {
     /// anyway. Needed because a watch stream never finishes by itself; the connections still
     /// open then end with the runtime.
     pub shutdown_grace: Duration,
+    /// Serve TLS with this identity (None: plaintext h2c).
+    pub tls: Option<ServerTls>,
 }
 
 impl Default for ServerConfig {
@@ -37,6 +41,7 @@ impl Default for ServerConfig {
             request_timeout: Some(Duration::from_secs(600)),
             max_concurrent_streams: Some(256),
             shutdown_grace: Duration::from_secs(5),
+            tls: None,
         }
     }
 }
@@ -53,6 +58,8 @@ pub struct ClientConfig {
     /// Deadline for unary calls, applied per request by [`ClientConfig::unary`]. Not a
     /// channel-wide timeout: that would also cap streams, whose length is open-ended.
     pub rpc_timeout: Duration,
+    /// Dial `https` and verify the server against this trust root (None: plaintext h2c).
+    pub tls: Option<ClientTls>,
 }
 
 impl Default for ClientConfig {
@@ -63,6 +70,7 @@ impl Default for ClientConfig {
             keepalive_timeout: Duration::from_secs(10),
             tcp_keepalive: Some(Duration::from_secs(30)),
             rpc_timeout: Duration::from_secs(10),
+            tls: None,
         }
     }
 }

@@ -21,6 +21,10 @@ pub enum TransportError {
     Connect { uri: String, source: tonic::transport::Error },
     #[error("server failed: {0}")]
     Serve(#[from] tonic::transport::Error),
+    #[error("cannot read TLS file {path}: {source}")]
+    TlsFile { path: String, source: std::io::Error },
+    #[error("TLS setup failed: {0}")]
+    Tls(String),
     #[error("reflection setup failed: {0}")]
     Reflection(#[from] tonic_reflection::server::Error),
 }

@@ -10,6 +10,7 @@
 //! - [`AuthToken`], [`AuthInterceptor`], [`BearerInterceptor`]: `authorization: Bearer <token>`.
 //! - [`client`]: channels with the same keepalive and the token attached; [`ClientConfig::unary`]
 //!   puts a deadline on a unary call.
+//! - [`tls`]: optional TLS (rustls) for servers ([`ServerTls`]) and clients ([`ClientTls`]).
 //! - [`ingest`]: the learner's transition-ingest service, generic over a [`BatchSink`](ingest::BatchSink):
 //!   validation, policy-lag filtering, rejection counters and `version_diff` statistics.
 //!
@@ -25,6 +26,7 @@ pub mod config;
 pub mod error;
 pub mod ingest;
 pub mod server;
+pub mod tls;
 
 pub use auth::{AuthInterceptor, AuthToken, BearerInterceptor};
 pub use bind::{check_bind, is_loopback};
@@ -32,3 +34,4 @@ pub use client::AuthChannel;
 pub use config::{ClientConfig, ServerConfig};
 pub use error::TransportError;
 pub use server::GrpcServer;
+pub use tls::{ClientTls, ServerTls};

@@ -127,8 +127,11 @@ impl GrpcServer {
         if let Some(t) = cfg.request_timeout {
             server = server.timeout(t);
         }
+        if let Some(tls) = &cfg.tls {
+            server = server.tls_config(tls.config()).map_err(|e| TransportError::Tls(e.to_string()))?;
+        }
         let incoming = TcpIncoming::from(listener).with_nodelay(Some(true)).with_keepalive(cfg.tcp_keepalive);
-        tracing::info!(%addr, services = ?self.names, auth = self.token.is_some(), "gRPC server listening");
+        tracing::info!(%addr, services = ?self.names, auth = self.token.is_some(), tls = cfg.tls.is_some(), "gRPC server listening");
         let grace = cfg.shutdown_grace;
         let serving = server
             .layer(InterceptorLayer::new(AuthInterceptor::new(self.token.as_ref())))

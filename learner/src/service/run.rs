@@ -52,6 +52,10 @@ pub struct LearnerServiceConfig {
     pub keepalive_timeout_s: f64,
     /// Iterations of metrics kept for `GetProgress`.
     pub keep_metrics: usize,
+    /// Serve TLS with this identity. Not part of the run config file: the binary sets it from
+    /// the environment (certificates are deployment secrets, not experiment settings).
+    #[serde(skip)]
+    pub tls: Option<transport::ServerTls>,
 }
 
 impl Default for LearnerServiceConfig {
@@ -64,6 +68,7 @@ impl Default for LearnerServiceConfig {
             keepalive_interval_s: 10.0,
             keepalive_timeout_s: 10.0,
             keep_metrics: 4096,
+            tls: None,
         }
     }
 }
@@ -74,6 +79,7 @@ impl LearnerServiceConfig {
         ServerConfig {
             keepalive_interval: Duration::from_secs_f64(self.keepalive_interval_s),
             keepalive_timeout: Duration::from_secs_f64(self.keepalive_timeout_s),
+            tls: self.tls.clone(),
             ..ServerConfig::default()
         }
     }
