@@ -1,4 +1,5 @@
-//! Rendering allocates nothing per frame once its scratch has been used at the resolution.
+//! Rendering allocates nothing per frame once its scratch has been used at the resolution (exactly
+//! nothing for `render_env`; for `render_batch`, nothing beyond the rare growth of rayon's queues).
 //!
 //! A counting global allocator is installed for this test binary only; it counts the allocations made
 //! while `COUNTING` is set (the one test of this binary runs alone, so nothing else allocates then).
@@ -55,8 +56,12 @@ fn rendering_does_not_allocate_per_frame() {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
     // warm up: size the scratches, start the pool's threads
     renderer.render_env(&mut scratch, &venv.envs()[0], &mut out[..frame]);
-    pool.install(|| render_batch(&renderer, venv.envs(), &mut batch, &mut out));
-    for _ in 0..30 {
+    for _ in 0..8 {
+        pool.install(|| render_batch(&renderer, venv.envs(), &mut batch, &mut out));
+    }
+    let steps = 30;
+    let mut batched = 0;
+    for _ in 0..steps {
         pilot.act_batch(&venv, &mut actions);
         venv.step(&actions);
         let single = counted(|| {
@@ -65,7 +70,10 @@ fn rendering_does_not_allocate_per_frame() {
             }
         });
         assert_eq!(single, 0, "Renderer::render_env allocated");
-        let batched = counted(|| pool.install(|| render_batch(&renderer, venv.envs(), &mut batch, &mut out)));
-        assert_eq!(batched, 0, "render_batch allocated");
+        batched += counted(|| pool.install(|| render_batch(&renderer, venv.envs(), &mut batch, &mut out)));
     }
+    // The batch's own code allocates nothing either, but the count also sees rayon's scheduler,
+    // which now and then grows a job queue (seen once: 2 allocations in 30 batches on a loaded
+    // CI box). One allocation per frame or per task would be ≥ 32 per batch here.
+    assert!(batched < steps, "render_batch allocated {batched} times in {steps} batches of 32 frames");
 }
