@@ -1,49 +1,17 @@
 //! `bootfly pipeline` end to end with a tiny config (seconds): a complete run directory and the
 //! table on stdout, resume of a finished run, and bad configs exiting 64 with the offending key.
 
-use std::path::PathBuf;
-use std::process::Command;
+mod support;
 
-use learner::pipeline::{Method, PipelineConfig};
-use policy::NetConfig;
-use sim::EvalConfig;
+use support::{bootfly, temp_dir, tiny_pipeline_config};
 
-fn bootfly(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_bootfly")).args(args).output().expect("run bootfly")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let p = std::env::temp_dir().join(format!("bootfly-cli-pipe-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&p);
-    std::fs::create_dir_all(&p).unwrap();
-    p
-}
-
-/// The quick preset shrunk to seconds (H = 4, a tiny student, a few hundred steps per phase).
 fn tiny_toml() -> String {
-    let mut c = PipelineConfig::quick(Method::Ours, "splits");
-    c.set_history(4);
-    if let NetConfig::Tcn { tcn, hidden, .. } = &mut c.student.net {
-        tcn.channels = 8;
-        tcn.embed = 16;
-        *hidden = vec![32];
-    }
-    let t = &mut c.teacher.train;
-    (t.num_envs, t.rollout_steps, t.total_steps) = (8, 16, 8 * 16 * 2);
-    (t.ppo.epochs, t.ppo.minibatches) = (1, 2);
-    (c.il.total_steps, c.il.num_envs, c.il.rounds, c.il.batch_size, c.il.epochs) = (160, 8, 2, 32, 1.0);
-    let small = EvalConfig { trials: 2, max_steps: 40, ..EvalConfig::default() };
-    c.il.eval = small;
-    (c.rl.total_steps, c.rl.num_envs, c.rl.rollout_steps) = (8 * 16 * 4, 8, 16);
-    (c.rl.ppo.epochs, c.rl.ppo.minibatches, c.rl.adaptive.interval, c.rl.checkpoint_every) = (1, 2, 2, 2);
-    c.rl.eval = small;
-    c.eval = EvalConfig { trials: 3, max_steps: 60, ..EvalConfig::default() };
-    toml::to_string_pretty(&c).unwrap()
+    toml::to_string_pretty(&tiny_pipeline_config()).unwrap()
 }
 
 #[test]
 fn pipeline_writes_a_run_directory_and_resumes_a_finished_run() {
-    let dir = tmp("run");
+    let dir = temp_dir("cli-pipe-run");
     let cfg = dir.join("tiny.toml");
     std::fs::write(&cfg, tiny_toml()).unwrap();
     let out_dir = dir.join("run");
@@ -68,7 +36,7 @@ fn pipeline_writes_a_run_directory_and_resumes_a_finished_run() {
 
 #[test]
 fn bad_pipeline_configs_exit_64_naming_the_key() {
-    let dir = tmp("bad");
+    let dir = temp_dir("cli-pipe-bad");
     let cases = [
         (
             tiny_toml().replace("[rl.adaptive]\ninterval = 2", "[rl.adaptive]\ninterval = 0"),

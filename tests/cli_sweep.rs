@@ -2,50 +2,17 @@
 //! run directory per IL fraction with its budgets, `sweep.csv` rows and `sweep.svg`; bad flags
 //! exit 64 naming the flag.
 
-use std::path::PathBuf;
-use std::process::Command;
+mod support;
 
-use learner::pipeline::{Method, PipelineConfig};
-use policy::NetConfig;
-use sim::EvalConfig;
+use support::{bootfly, temp_dir, tiny_pipeline_config};
 
-fn bootfly(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_bootfly")).args(args).output().expect("run bootfly")
-}
-
-fn tmp(name: &str) -> PathBuf {
-    let p = std::env::temp_dir().join(format!("bootfly-cli-sweep-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&p);
-    std::fs::create_dir_all(&p).unwrap();
-    p
-}
-
-/// The quick preset shrunk to seconds (as in tests/cli_pipeline.rs); the sweep sets the method
-/// and the IL / RL budgets per fraction.
 fn tiny_toml() -> String {
-    let mut c = PipelineConfig::quick(Method::Ours, "splits");
-    c.set_history(4);
-    if let NetConfig::Tcn { tcn, hidden, .. } = &mut c.student.net {
-        tcn.channels = 8;
-        tcn.embed = 16;
-        *hidden = vec![32];
-    }
-    let t = &mut c.teacher.train;
-    (t.num_envs, t.rollout_steps, t.total_steps) = (8, 16, 8 * 16 * 2);
-    (t.ppo.epochs, t.ppo.minibatches) = (1, 2);
-    (c.il.num_envs, c.il.rounds, c.il.batch_size, c.il.epochs) = (8, 2, 32, 1.0);
-    let small = EvalConfig { trials: 2, max_steps: 40, ..EvalConfig::default() };
-    c.il.eval = small;
-    (c.rl.num_envs, c.rl.rollout_steps) = (8, 16);
-    (c.rl.ppo.epochs, c.rl.ppo.minibatches, c.rl.adaptive.interval, c.rl.checkpoint_every) = (1, 2, 2, 2);
-    c.rl.eval = small;
-    c.eval = EvalConfig { trials: 3, max_steps: 60, ..EvalConfig::default() };
-    toml::to_string_pretty(&c).unwrap()
+    toml::to_string_pretty(&tiny_pipeline_config()).unwrap()
 }
 
 #[test]
 fn sweep_runs_each_fraction_on_one_teacher_and_writes_csv_and_svg() {
-    let dir = tmp("run");
+    let dir = temp_dir("cli-sweep-run");
     let cfg = dir.join("tiny.toml");
     std::fs::write(&cfg, tiny_toml()).unwrap();
     let out_dir = dir.join("sweep");
@@ -92,7 +59,7 @@ fn sweep_runs_each_fraction_on_one_teacher_and_writes_csv_and_svg() {
 
 #[test]
 fn bad_sweep_flags_exit_64_naming_the_flag() {
-    let dir = tmp("bad");
+    let dir = temp_dir("cli-sweep-bad");
     let o = dir.join("out");
     let o = o.to_str().unwrap();
     for (fractions, budget, flag) in [

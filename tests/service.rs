@@ -13,42 +13,12 @@ use std::time::Duration;
 
 use support::{
     BIN, Kill, accepted_in, log_of, poll, spawn, start_coordinator, start_coordinator_on, start_learner,
-    temp_dir, wait_exit,
+    teacher_run_config, temp_dir, wait_exit,
 };
 
-/// 16 envs × 32 steps per update; actors bring 8 envs each.
+/// 16 envs × 32 steps per update; actors bring 8 envs each; an evaluation every 2048 samples.
 fn tiny_config(dir: &Path, total_steps: u64) -> PathBuf {
-    let text = format!(
-        r#"
-[plan]
-name = "tiny"
-eval_every_samples = 2048
-[service]
-actor_envs = 8
-heartbeat_interval_ms = 100
-lease_ms = 1000
-poll_ms = 50
-[learner]
-checkpoint_every = 1
-queue_batches = 2
-[teacher]
-num_envs = 16
-rollout_steps = 32
-total_steps = {total_steps}
-[teacher.ppo]
-epochs = 2
-minibatches = 2
-[teacher.env]
-track = "kidney"
-[teacher.eval]
-trials = 2
-max_laps = 1
-max_steps = 120
-"#
-    );
-    let p = dir.join("tiny.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    teacher_run_config(dir, total_steps, 2048, "")
 }
 
 #[test]

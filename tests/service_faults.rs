@@ -14,44 +14,14 @@ use proto::v1::transition_service_client::TransitionServiceClient;
 use proto::v1::{self, GetIngestStatsRequest, IngestStats, TransitionBatch};
 use support::{
     Kill, Stopped, TCP_ESTABLISHED, accepted_in, log_of, poll, port_of, spawn, start_coordinator,
-    start_learner, status_text, tcp_sockets, temp_dir, wait_exit,
+    start_learner, status_text, tcp_sockets, teacher_run_config, temp_dir, wait_exit,
 };
 use tonic::Code;
 use transport::{AuthChannel, ClientConfig};
 
 /// 16 envs × 32 steps per update; actors bring 8 envs each. `learner` goes into `[learner]`.
 fn config(dir: &Path, total_steps: u64, learner: &str) -> PathBuf {
-    let text = format!(
-        r#"
-[plan]
-name = "faults"
-[service]
-actor_envs = 8
-heartbeat_interval_ms = 100
-lease_ms = 1000
-poll_ms = 50
-[learner]
-checkpoint_every = 1
-queue_batches = 2
-{learner}
-[teacher]
-num_envs = 16
-rollout_steps = 32
-total_steps = {total_steps}
-[teacher.ppo]
-epochs = 2
-minibatches = 2
-[teacher.env]
-track = "kidney"
-[teacher.eval]
-trials = 2
-max_laps = 1
-max_steps = 120
-"#
-    );
-    let p = dir.join("faults.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    teacher_run_config(dir, total_steps, 0, learner)
 }
 
 fn runtime() -> tokio::runtime::Runtime {

@@ -15,14 +15,14 @@ use transport::{AuthChannel, ClientConfig};
 use crate::config::RunConfig;
 use crate::error::CoordinatorError;
 
-/// The lowercase phase name used in the run log.
+/// The lowercase name of a phase, as configs, the run log and `bootfly status` spell it.
 pub fn phase_name(p: Phase) -> &'static str {
     match p {
         Phase::Teacher => "teacher",
         Phase::Il => "il",
         Phase::Rl => "rl",
         Phase::Eval => "eval",
-        Phase::Unspecified => "unspecified",
+        Phase::Unspecified => "-",
     }
 }
 

@@ -30,6 +30,7 @@ mod service;
 
 pub use config::{PlanConfig, RunConfig, ServiceSection, first_phase};
 pub use error::CoordinatorError;
+pub use eval::phase_name;
 pub use mcap_log::RunLog;
 pub use registry::Registry;
 pub use run::{CoordinatorOptions, RunOutcome};

@@ -2,7 +2,7 @@
 
 use clap::Args;
 use proto::v1::status_service_client::StatusServiceClient;
-use proto::v1::{GetStatusRequest, Phase, RunStatus};
+use proto::v1::{GetStatusRequest, RunStatus};
 
 use super::service_setup::{client_config, token};
 
@@ -15,16 +15,7 @@ pub struct StatusArgs {
     pub token: Option<String>,
 }
 
-/// The lowercase name of a phase, as configs and the run log spell it.
-pub fn phase_name(p: Phase) -> &'static str {
-    match p {
-        Phase::Teacher => "teacher",
-        Phase::Il => "il",
-        Phase::Rl => "rl",
-        Phase::Eval => "eval",
-        Phase::Unspecified => "-",
-    }
-}
+pub use coordinator::phase_name;
 
 /// The human-readable status block (also what `bootfly train` prints at the end).
 pub fn render(s: &RunStatus) -> String {

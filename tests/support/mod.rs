@@ -6,6 +6,10 @@
 #![allow(dead_code)]
 
 use std::collections::HashSet;
+
+use learner::pipeline::{Method, PipelineConfig};
+use policy::NetConfig;
+use sim::EvalConfig;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -175,4 +179,69 @@ pub fn tcp_sockets(pid: u32) -> Vec<(u16, u16, u8)> {
 /// The port of a `host:port` address.
 pub fn port_of(addr: &str) -> u16 {
     addr.trim().rsplit(':').next().and_then(|p| p.parse().ok()).expect("host:port")
+}
+
+/// `bootfly ARGS`, waited for.
+pub fn bootfly(args: &[&str]) -> std::process::Output {
+    Command::new(BIN).args(args).output().expect("run bootfly")
+}
+
+/// The pipeline's quick preset shrunk to seconds: H = 4, a tiny student, a few hundred steps per
+/// phase (160 IL, 512 RL), 2-3 trial evaluations.
+pub fn tiny_pipeline_config() -> PipelineConfig {
+    let mut c = PipelineConfig::quick(Method::Ours, "splits");
+    c.set_history(4);
+    if let NetConfig::Tcn { tcn, hidden, .. } = &mut c.student.net {
+        tcn.channels = 8;
+        tcn.embed = 16;
+        *hidden = vec![32];
+    }
+    let t = &mut c.teacher.train;
+    (t.num_envs, t.rollout_steps, t.total_steps) = (8, 16, 8 * 16 * 2);
+    (t.ppo.epochs, t.ppo.minibatches) = (1, 2);
+    (c.il.total_steps, c.il.num_envs, c.il.rounds, c.il.batch_size, c.il.epochs) = (160, 8, 2, 32, 1.0);
+    let small = EvalConfig { trials: 2, max_steps: 40, ..EvalConfig::default() };
+    c.il.eval = small;
+    (c.rl.total_steps, c.rl.num_envs, c.rl.rollout_steps) = (8 * 16 * 4, 8, 16);
+    (c.rl.ppo.epochs, c.rl.ppo.minibatches, c.rl.adaptive.interval, c.rl.checkpoint_every) = (1, 2, 2, 2);
+    c.rl.eval = small;
+    c.eval = EvalConfig { trials: 3, max_steps: 60, ..EvalConfig::default() };
+    c
+}
+
+/// A teacher-only run config: 16 envs × 32 steps per update on Kidney, actors bring 8 envs each;
+/// `learner` is appended to the `[learner]` section.
+pub fn teacher_run_config(dir: &Path, total_steps: u64, eval_every: u64, learner: &str) -> PathBuf {
+    let text = format!(
+        r#"
+[plan]
+name = "tiny"
+eval_every_samples = {eval_every}
+[service]
+actor_envs = 8
+heartbeat_interval_ms = 100
+lease_ms = 1000
+poll_ms = 50
+[learner]
+checkpoint_every = 1
+queue_batches = 2
+{learner}
+[teacher]
+num_envs = 16
+rollout_steps = 32
+total_steps = {total_steps}
+[teacher.ppo]
+epochs = 2
+minibatches = 2
+[teacher.env]
+track = "kidney"
+[teacher.eval]
+trials = 2
+max_laps = 1
+max_steps = 120
+"#
+    );
+    let p = dir.join("tiny.toml");
+    std::fs::write(&p, text).unwrap();
+    p
 }
