@@ -22,8 +22,8 @@ use proto::{CriticInput, ObsMode, Phase, v1};
 use sim::{EnvConfig, TEACHER_OBS_DIM, Track};
 use tokio::net::TcpListener;
 use tokio::sync::{Notify, mpsc};
+use transport::AuthToken;
 use transport::ingest::{IngestConfig, IngestService, VersionCell};
-use transport::{AuthToken, GrpcServer};
 
 use crate::error::LearnerError;
 use crate::finetune::{FinetuneConfig, RlMethod};
@@ -35,7 +35,7 @@ use crate::service::il::{GrpcRounds, il_snapshot, round_version, to_record};
 use crate::service::ledger::Ledger;
 use crate::service::progress::{LearnerControl, Progress};
 use crate::service::rl::{RlPhase, RlWires, algorithm, run_rl};
-use crate::service::run::{LearnerServiceConfig, ServiceOutcome, Trainer, io_err, load_or_new};
+use crate::service::run::{LearnerServiceConfig, ServiceOutcome, Serving, Trainer, io_err, load_or_new};
 use crate::service::sink::{BatchShape, LearnerSink};
 use crate::service::source::GrpcSource;
 use crate::teacher::TeacherConfig;
@@ -428,31 +428,12 @@ pub async fn run_plan(
         LearnerProgress { phases: plan.phases(), ..LearnerProgress::default() },
         svc.keep_metrics,
     );
-    let stop = Arc::new(Notify::new());
-    let control = LearnerControl { progress: progress.clone(), stop: stop.clone() };
+    let control = LearnerControl { progress: progress.clone(), stop: Arc::new(Notify::new()) };
+
     let wires = Wires { sink, hub: hub.clone(), version, progress };
-    let server = GrpcServer::new(svc.server_config(), token)
-        .add_service(ingest.into_server())
-        .add_service(hub.into_server())
-        .add_service(control.into_server());
-    let serve = server.serve(listener, async move {
-        tokio::select! {
-            () = shutdown => {}
-            () = stop.notified() => {}
-        }
-    });
-    tokio::pin!(serve);
     let (plan2, svc2, dir, dev) = (plan.clone(), svc.clone(), run_dir.to_path_buf(), device);
-    let mut train = tokio::task::spawn_blocking(move || drive(&plan2, &svc2, &dir, &dev, &wires));
-    let outcome = tokio::select! {
-        r = &mut serve => {
-            r.map_err(|e| LearnerError::Source(e.to_string()))?;
-            return Err(LearnerError::Source(
-                "stopped before the plan was done (the checkpoints are kept: restart to resume)".into(),
-            ));
-        }
-        t = &mut train => t.map_err(|e| LearnerError::Source(format!("training thread: {e}")))??,
-    };
-    serve.await.map_err(|e| LearnerError::Source(e.to_string()))?;
+    let interrupted = "stopped before the plan was done (the checkpoints are kept: restart to resume)";
+    let serve = Serving { svc, token, listener, ingest, hub, control, shutdown };
+    let outcome = serve.while_training(interrupted, move || drive(&plan2, &svc2, &dir, &dev, &wires)).await?;
     outcome.ok_or_else(|| LearnerError::Source("stopped between phases".into()))
 }

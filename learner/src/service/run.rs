@@ -365,8 +365,8 @@ pub async fn run_teacher(
         },
         svc.keep_metrics,
     );
-    let stop = Arc::new(Notify::new());
-    let control = LearnerControl { progress: progress.clone(), stop: stop.clone() };
+    let control = LearnerControl { progress: progress.clone(), stop: Arc::new(Notify::new()) };
+
     let spec = SourceSpec {
         n_envs: cfg.num_envs,
         t_len: cfg.rollout_steps,
@@ -385,28 +385,54 @@ pub async fn run_teacher(
         progress,
     };
 
-    let server = GrpcServer::new(svc.server_config(), token)
-        .add_service(ingest.into_server())
-        .add_service(hub.into_server())
-        .add_service(control.into_server());
-    let serve = server.serve(listener, async move {
-        tokio::select! {
-            () = shutdown => {}
-            () = stop.notified() => {}
-        }
-    });
-    tokio::pin!(serve);
-    let mut train = tokio::task::spawn_blocking(move || trainer.run());
-    let outcome = tokio::select! {
-        r = &mut serve => {
-            r.map_err(|e| LearnerError::Source(e.to_string()))?;
-            return Err(LearnerError::Source(
-                "stopped before the phase budget was reached (the checkpoint is kept: restart to resume)".into(),
-            ));
-        }
-        t = &mut train => t.map_err(|e| LearnerError::Source(format!("training thread: {e}")))??,
-    };
-    // Keep serving the final policy and progress until the coordinator is done with them.
-    serve.await.map_err(|e| LearnerError::Source(e.to_string()))?;
-    Ok(outcome)
+    let interrupted =
+        "stopped before the phase budget was reached (the checkpoint is kept: restart to resume)";
+    let serve = Serving { svc, token, listener, ingest, hub, control, shutdown };
+    serve.while_training(interrupted, move || trainer.run()).await
+}
+
+/// The learner's three services (ingest, policy, progress/control) on one listener.
+pub(crate) struct Serving<'a, S> {
+    pub svc: &'a LearnerServiceConfig,
+    pub token: Option<AuthToken>,
+    pub listener: TcpListener,
+    pub ingest: IngestService<LearnerSink>,
+    pub hub: PolicyHub,
+    pub control: LearnerControl,
+    pub shutdown: S,
+}
+
+impl<S: Future<Output = ()> + Send> Serving<'_, S> {
+    /// Serves while `train` runs on a blocking thread, then goes on serving (the final policy
+    /// and progress) until the coordinator's `Control { stop }` or `shutdown`. The server ending
+    /// first (shutdown) is the error `interrupted`.
+    pub async fn while_training<T: Send + 'static>(
+        self,
+        interrupted: &str,
+        train: impl FnOnce() -> Result<T, LearnerError> + Send + 'static,
+    ) -> Result<T, LearnerError> {
+        let stop = self.control.stop.clone();
+        let shutdown = self.shutdown;
+        let server = GrpcServer::new(self.svc.server_config(), self.token)
+            .add_service(self.ingest.into_server())
+            .add_service(self.hub.into_server())
+            .add_service(self.control.into_server());
+        let serve = server.serve(self.listener, async move {
+            tokio::select! {
+                () = shutdown => {}
+                () = stop.notified() => {}
+            }
+        });
+        tokio::pin!(serve);
+        let mut train = tokio::task::spawn_blocking(train);
+        let outcome = tokio::select! {
+            r = &mut serve => {
+                r.map_err(|e| LearnerError::Source(e.to_string()))?;
+                return Err(LearnerError::Source(interrupted.into()));
+            }
+            t = &mut train => t.map_err(|e| LearnerError::Source(format!("training thread: {e}")))??,
+        };
+        serve.await.map_err(|e| LearnerError::Source(e.to_string()))?;
+        Ok(outcome)
+    }
 }
