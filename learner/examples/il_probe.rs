@@ -3,7 +3,7 @@
 //! dimension against the label variance, then the closed-loop evaluation.
 //!
 //! ```text
-//! cargo run --release -p learner --example il_probe -- [steps_per_env] [grad_steps] [lr] [history] [track]
+//! cargo run --release -p learner --example il_probe -- [steps_per_env] [grad_steps] [lr] [history] [track] [noise_px] [dropout]
 //! ```
 
 use learner::imitation::{CollectSpec, Expert, StudentTrainer, collect};
@@ -18,7 +18,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (steps, grad_steps, lr, h) =
         (arg(0, 1000.0) as usize, arg(1, 3000.0) as usize, arg(2, 1e-3), arg(3, 32.0) as usize);
     let name = args.get(4).cloned().unwrap_or_else(|| "splits".into());
-    let env = EnvConfig { student_obs: true, history: h, track: name, ..EnvConfig::default() };
+    let mut env = EnvConfig { student_obs: true, history: h, track: name, ..EnvConfig::default() };
+    env.camera.noise_px = arg(5, env.camera.noise_px);
+    env.camera.dropout = arg(6, env.camera.dropout);
+    println!("camera noise {} px, dropout {}", env.camera.noise_px, env.camera.dropout);
     let track = Track::builtin(args.get(4).map(String::as_str).unwrap_or("splits"))?;
     let expert = Expert::Scripted(ScriptedPilot::default());
     let spec = CollectSpec {
