@@ -72,3 +72,14 @@ fn render_writes_png_frames() {
     let bytes = std::fs::read(dir.join("frame_00010.png")).unwrap();
     assert_eq!(&bytes[1..4], b"PNG");
 }
+
+/// The run configs users are pointed at (README, deploy/) load and validate as they are.
+#[test]
+fn shipped_run_configs_load() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    for (name, phases) in [("quick.toml", 1), ("quick-3phase.toml", 3)] {
+        let text = std::fs::read_to_string(dir.join(name)).unwrap();
+        let cfg = coordinator::RunConfig::from_toml(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(cfg.phases().len(), phases, "{name}");
+    }
+}
