@@ -40,9 +40,18 @@ pub fn render(s: &RunStatus) -> String {
         out += &format!("  learner: {:.0} samples/s, {} updates\n", l.samples_per_second, l.updates);
     }
     if let Some(e) = &s.last_evaluation {
+        // NaN: nothing measured (no gate passed, no lap completed)
+        let or_dash = |x: f64, digits: usize, unit: &str| {
+            if x.is_finite() { format!("{x:.digits$} {unit}") } else { "-".into() }
+        };
         out += &format!(
-            "  last eval (v{} at {}): SR {:.1}%  MGE {:.3} m  LT {:.2} s  return {:.1}\n",
-            e.policy_version, e.at_samples, e.success_rate, e.mean_gate_error, e.mean_lap_time, e.mean_return
+            "  last eval (v{} at {}): SR {:.1}%  MGE {}  LT {}  return {:.1}\n",
+            e.policy_version,
+            e.at_samples,
+            e.success_rate,
+            or_dash(e.mean_gate_error, 3, "m"),
+            or_dash(e.mean_lap_time, 2, "s"),
+            e.mean_return
         );
     }
     if let Some(i) = &s.ingest {

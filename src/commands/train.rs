@@ -226,8 +226,15 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         accepted as f64 / wall.max(1e-9),
         dir.display()
     );
-    if let Some(s) = &last {
-        print!("{}", super::status::render(s));
+    if let Some(mut s) = last {
+        // The last poll can predate the final update; the counts are the learner's checkpoints.
+        for row in &mut s.phases {
+            let name = super::status::phase_name(row.phase());
+            if let Some(p) = phases.iter().find(|p| p["phase"] == name) {
+                row.accepted_samples = p["accepted_samples"].as_u64().unwrap_or(row.accepted_samples);
+            }
+        }
+        print!("{}", super::status::render(&s));
     }
     Ok(())
 }
