@@ -321,8 +321,14 @@ fn a_restarted_coordinator_resumes_the_plan_where_the_learner_is() {
         serde_json::from_str(&std::fs::read_to_string(dir.join("coordinator.json")).unwrap()).unwrap();
     assert_eq!(state["restarts"], 1);
     assert_eq!(state["done"].as_array().unwrap().len(), 3, "{state}");
-    // The first start's log is kept; the second start wrote its own segment.
-    assert!(dir.join("run.mcap").is_file() && dir.join("run.1.mcap").is_file());
+    // The first start's log is kept; the second start wrote its own segment, with the gates.
+    assert!(dir.join("run.mcap").is_file());
+    let bytes = std::fs::read(dir.join("run.1.mcap")).unwrap();
+    let gates = mcap::MessageStream::new(&bytes).unwrap().filter_map(Result::ok).any(|m| {
+        m.channel.topic == "/eval/scene"
+            && serde_json::from_slice::<serde_json::Value>(&m.data).unwrap()["entities"][0]["id"] == "gate_0"
+    });
+    assert!(gates, "run.1.mcap has no gates on /eval/scene");
 }
 
 #[test]

@@ -183,6 +183,7 @@ pub async fn run(
         next_eval: Vec::new(),
         r_init: None,
         answered: None,
+        gates_logged: false,
     };
     let result = d.drive(&mut c, shutdown).await;
     let done = std::mem::take(&mut d.done);
@@ -228,6 +229,8 @@ struct Driver<'a> {
     /// r_init of Algorithm 1 and the last α request answered, as (version, learner restarts).
     r_init: Option<f64>,
     answered: Option<(u64, u32)>,
+    /// Whether this start's MCAP segment has the track's gates yet.
+    gates_logged: bool,
 }
 
 impl Driver<'_> {
@@ -236,11 +239,12 @@ impl Driver<'_> {
         let (e, flights) = evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
         self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
         if !flights.is_empty() {
-            if self.evals.is_empty() {
+            if !self.gates_logged {
                 let track = sim::Track::builtin(&self.cfg.teacher.env.track).map_err(|err| {
                     CoordinatorError::Config { key: "teacher.env.track".into(), reason: err.to_string() }
                 })?;
                 self.log.write_at("/eval/scene", SCENE_SCHEMA, &gates_update(&track, t0), t0)?;
+                self.gates_logged = true;
             }
             let paths = flights_update(&flights, e.policy_version, t0);
             self.log.write_at("/eval/scene", SCENE_SCHEMA, &paths, t0)?;
