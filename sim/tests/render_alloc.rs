@@ -5,6 +5,7 @@
 //! while `COUNTING` is set (the one test of this binary runs alone, so nothing else allocates then).
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use sim::{
@@ -16,9 +17,14 @@ struct Counting;
 static COUNTING: AtomicBool = AtomicBool::new(false);
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    // const-initialised: reading it never allocates, so the allocator may consult it
+    static COUNTING_HERE: Cell<bool> = const { Cell::new(false) };
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
+        if COUNTING.load(Ordering::Relaxed) || COUNTING_HERE.with(Cell::get) {
             ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: forwarded unchanged to the system allocator
@@ -34,6 +40,17 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Allocations by this thread while `f` runs (the test harness's own threads may allocate
+/// meanwhile, e.g. its timeout bookkeeping on a loaded machine: they are not counted).
+fn counted_here(f: impl FnOnce()) -> usize {
+    ALLOCATIONS.store(0, Ordering::SeqCst);
+    COUNTING_HERE.with(|c| c.set(true));
+    f();
+    COUNTING_HERE.with(|c| c.set(false));
+    ALLOCATIONS.load(Ordering::SeqCst)
+}
+
+/// Allocations by any thread while `f` runs (the rayon workers render on their own threads).
 fn counted(f: impl FnOnce()) -> usize {
     ALLOCATIONS.store(0, Ordering::SeqCst);
     COUNTING.store(true, Ordering::SeqCst);
@@ -64,7 +81,7 @@ fn rendering_does_not_allocate_per_frame() {
     for _ in 0..steps {
         pilot.act_batch(&venv, &mut actions);
         venv.step(&actions);
-        let single = counted(|| {
+        let single = counted_here(|| {
             for (env, f) in venv.envs().iter().zip(out.chunks_mut(frame)) {
                 renderer.render_env(&mut scratch, env, f);
             }
@@ -72,8 +89,8 @@ fn rendering_does_not_allocate_per_frame() {
         assert_eq!(single, 0, "Renderer::render_env allocated");
         batched += counted(|| pool.install(|| render_batch(&renderer, venv.envs(), &mut batch, &mut out)));
     }
-    // The batch's own code allocates nothing either, but the count also sees rayon's scheduler,
-    // which now and then grows a job queue (seen once: 2 allocations in 30 batches on a loaded
-    // CI box). One allocation per frame or per task would be ≥ 32 per batch here.
+    // The batch's own code allocates nothing either, but this count sees every thread — rayon's
+    // scheduler growing a job queue, the test harness — and a loaded CI box once showed 2 in 30
+    // batches. One allocation per frame or per task would be ≥ 32 per batch here.
     assert!(batched < steps, "render_batch allocated {batched} times in {steps} batches of 32 frames");
 }
