@@ -13,30 +13,30 @@ use std::fs;
 use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Duration;
 
 use policy::burn::tensor::Device;
 use policy::{ActorConfig, Policy};
 use proto::v1::{LearnerProgress, PhaseProgress};
-use proto::{CriticInput, ObsMode, Phase, v1};
+use proto::{ObsMode, Phase, v1};
 use sim::{EnvConfig, TEACHER_OBS_DIM, Track};
 use tokio::net::TcpListener;
 use tokio::sync::{Notify, mpsc};
 use transport::AuthToken;
-use transport::ingest::{IngestConfig, IngestService, VersionCell};
+use transport::ingest::{IngestService, VersionCell};
 
 use crate::error::LearnerError;
 use crate::finetune::{FinetuneConfig, RlMethod};
 use crate::imitation::{Expert, IlSetup, ImitationConfig, rewind_metrics, run_imitation_with};
 use crate::metrics::{MetricsLine, MetricsSink};
-use crate::rollout::SourceSpec;
 use crate::service::hub::PolicyHub;
 use crate::service::il::{GrpcRounds, il_snapshot, round_version, to_record};
 use crate::service::ledger::Ledger;
 use crate::service::progress::{LearnerControl, Progress};
 use crate::service::rl::{RlPhase, RlWires, algorithm, run_rl};
-use crate::service::run::{LearnerServiceConfig, ServiceOutcome, Serving, Trainer, io_err, load_or_new};
-use crate::service::sink::{BatchShape, LearnerSink};
+use crate::service::run::{
+    LearnerServiceConfig, ServiceOutcome, Serving, Trainer, io_err, load_or_new, teacher_wire,
+};
+use crate::service::sink::LearnerSink;
 use crate::service::source::GrpcSource;
 use crate::teacher::TeacherConfig;
 
@@ -214,26 +214,11 @@ fn teacher_phase(
 ) -> Result<(Policy, u64), LearnerError> {
     let cfg = &plan.teacher;
     let (learner, state) = load_or_new(cfg, dir, device)?;
-    let d = TEACHER_OBS_DIM;
-    let shape = BatchShape {
-        phase: Phase::Teacher,
-        obs_mode: ObsMode::State,
-        obs_dim: d,
-        critic_input: CriticInput::Obs,
-        action_dim: 4,
-        steps: cfg.rollout_steps,
-    };
+    let (shape, spec) = teacher_wire(cfg);
     let (tx, rx) = mpsc::channel(svc.queue_batches.max(1));
     // The ledger starts from the checkpoint's count, as the trainer does.
     let accepted = read_teacher_accepted(dir);
     w.sink.switch(shape, Ledger::new(cfg.total_steps, accepted, cfg.num_envs, cfg.rollout_steps), tx, false);
-    let spec = SourceSpec {
-        n_envs: cfg.num_envs,
-        t_len: cfg.rollout_steps,
-        actor_obs_dim: d,
-        critic_obs_dim: d,
-        action_dim: 4,
-    };
     let source =
         GrpcSource::new(spec, (Phase::Teacher, ObsMode::State, 0), rx, w.version.clone(), w.hub.clone());
     let trainer = Trainer {
@@ -416,14 +401,7 @@ pub async fn run_plan(
     let version = VersionCell::default();
     let hub = PolicyHub::empty();
     let sink = LearnerSink::idle(version.clone());
-    let ingest = IngestService::new(
-        sink.clone(),
-        IngestConfig {
-            max_policy_lag: svc.max_policy_lag,
-            idle_timeout: Duration::from_secs_f64(svc.idle_timeout_s.max(0.1)),
-            ..IngestConfig::default()
-        },
-    );
+    let ingest = IngestService::new(sink.clone(), svc.ingest_config());
     let progress = Progress::new(
         LearnerProgress { phases: plan.phases(), ..LearnerProgress::default() },
         svc.keep_metrics,

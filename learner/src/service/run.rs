@@ -74,6 +74,15 @@ impl Default for LearnerServiceConfig {
 }
 
 impl LearnerServiceConfig {
+    /// The ingest settings: policy lag and stream idle timeout from this config.
+    pub fn ingest_config(&self) -> IngestConfig {
+        IngestConfig {
+            max_policy_lag: self.max_policy_lag,
+            idle_timeout: Duration::from_secs_f64(self.idle_timeout_s.max(0.1)),
+            ..IngestConfig::default()
+        }
+    }
+
     /// The transport settings: the defaults with this config's keepalive.
     pub fn server_config(&self) -> ServerConfig {
         ServerConfig {
@@ -303,6 +312,28 @@ impl Trainer {
     }
 }
 
+/// What Phase I batches look like on the wire and in the trainer: privileged state in, the same
+/// state for the critic, `num_envs × rollout_steps` per update.
+pub(crate) fn teacher_wire(cfg: &TeacherConfig) -> (BatchShape, SourceSpec) {
+    let d = sim::TEACHER_OBS_DIM;
+    let shape = BatchShape {
+        phase: Phase::Teacher,
+        obs_mode: ObsMode::State,
+        obs_dim: d,
+        critic_input: CriticInput::Obs,
+        action_dim: 4,
+        steps: cfg.rollout_steps,
+    };
+    let spec = SourceSpec {
+        n_envs: cfg.num_envs,
+        t_len: cfg.rollout_steps,
+        actor_obs_dim: d,
+        critic_obs_dim: d,
+        action_dim: 4,
+    };
+    (shape, spec)
+}
+
 /// Serves Phase I on `listener` until the budget is reached and then until the coordinator's
 /// `Control { stop }` or `shutdown`. Returns what was trained.
 pub async fn run_teacher(
@@ -322,14 +353,7 @@ pub async fn run_teacher(
 
     let (learner, state) = load_or_new(cfg, run_dir, &device)?;
     let d = sim::TEACHER_OBS_DIM;
-    let shape = BatchShape {
-        phase: Phase::Teacher,
-        obs_mode: ObsMode::State,
-        obs_dim: d,
-        critic_input: CriticInput::Obs,
-        action_dim: 4,
-        steps: cfg.rollout_steps,
-    };
+    let (shape, spec) = teacher_wire(cfg);
     let version = VersionCell::default();
     let published = state.published(&learner);
     version.set(published);
@@ -344,14 +368,7 @@ pub async fn run_teacher(
     let ledger = Ledger::new(cfg.total_steps, state.accepted, cfg.num_envs, cfg.rollout_steps);
     let (tx, rx) = mpsc::channel(svc.queue_batches.max(1));
     let sink = LearnerSink::new(shape, version.clone(), ledger, tx);
-    let ingest = IngestService::new(
-        sink,
-        IngestConfig {
-            max_policy_lag: svc.max_policy_lag,
-            idle_timeout: Duration::from_secs_f64(svc.idle_timeout_s.max(0.1)),
-            ..IngestConfig::default()
-        },
-    );
+    let ingest = IngestService::new(sink, svc.ingest_config());
     let progress = Progress::new(
         LearnerProgress {
             phase: v1::Phase::Teacher.into(),
@@ -367,13 +384,6 @@ pub async fn run_teacher(
     );
     let control = LearnerControl { progress: progress.clone(), stop: Arc::new(Notify::new()) };
 
-    let spec = SourceSpec {
-        n_envs: cfg.num_envs,
-        t_len: cfg.rollout_steps,
-        actor_obs_dim: d,
-        critic_obs_dim: d,
-        action_dim: 4,
-    };
     let source = GrpcSource::new(spec, (Phase::Teacher, ObsMode::State, 0), rx, version, hub.clone());
     let trainer = Trainer {
         cfg: cfg.clone(),
