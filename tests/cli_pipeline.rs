@@ -54,10 +54,62 @@ fn bad_pipeline_configs_exit_64_naming_the_key() {
         assert_eq!(out.status.code(), Some(64), "{key}: {stderr}");
         assert!(stderr.contains(&format!("`{key}`")), "{key}: {stderr}");
     }
-    let out = bootfly(&["pipeline", "--obs", "pixels", "--print-config"]);
+    // A pixel student whose TCN still reads corner frames.
+    let mut c = tiny_pipeline_config();
+    c.obs = learner::pipeline::ObsMode::Pixels;
+    let p = dir.join("pixels.toml");
+    std::fs::write(&p, toml::to_string_pretty(&c).unwrap()).unwrap();
+    let out = bootfly(&["pipeline", "--config", p.to_str().unwrap(), "--print-config"]);
     assert_eq!(out.status.code(), Some(64));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("`obs`"));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("`student`"));
     let out = bootfly(&["pipeline", "--track", "nowhere", "--print-config"]);
     assert_eq!(out.status.code(), Some(64));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Pixels and corners together (two TCN streams): the run pretrains its encoder first, renders
+/// and encodes every step of imitation, fine-tuning and evaluation, and leaves a complete run.
+#[test]
+fn a_pixel_pipeline_pretrains_its_encoder_and_writes_a_run_directory() {
+    let dir = temp_dir("cli-pipe-pixels");
+    let mut c = tiny_pipeline_config();
+    let pre = &mut c.pixels.pretrain;
+    (pre.frames, pre.heldout, pre.steps, pre.batch, pre.eval_every, pre.embed) = (48, 16, 4, 16, 2, 24);
+    c.set_obs(learner::pipeline::ObsMode::Both);
+    let cfg = dir.join("pixels.toml");
+    std::fs::write(&cfg, toml::to_string_pretty(&c).unwrap()).unwrap();
+    let out_dir = dir.join("run");
+    let (cf, o) = (cfg.to_str().unwrap(), out_dir.to_str().unwrap());
+    let out = bootfly(&["pipeline", "--config", cf, "--out", o, "--quiet"]);
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stdout.contains("| ours |"), "{stdout}");
+    for f in [
+        "encoder/encoder.bin",
+        "encoder/report.json",
+        "config.toml",
+        "eval.json",
+        "student.bin",
+        "summary.json",
+    ] {
+        assert!(out_dir.join(f).is_file(), "{f} missing");
+    }
+    let metrics = std::fs::read_to_string(out_dir.join("metrics.jsonl")).unwrap();
+    assert!(metrics.contains("\"phase\":\"encoder\""), "the encoder's loss curve is logged");
+    let student = std::fs::read(out_dir.join("student.bin")).unwrap();
+    let student = policy::Policy::from_bytes(&student, &policy::burn::tensor::Device::flex()).unwrap();
+    assert_eq!(student.obs_dim(), 4 * (32 + 24), "H × (corners ‖ embedding)");
+    // A given encoder of another width is refused before anything trains.
+    let mut other = c.clone();
+    other.pixels.encoder = Some(out_dir.join("encoder/encoder.bin"));
+    other.set_obs(learner::pipeline::ObsMode::Pixels);
+    other.pixels.pretrain.embed = 128;
+    other.set_obs(learner::pipeline::ObsMode::Pixels);
+    let p = dir.join("other.toml");
+    std::fs::write(&p, toml::to_string_pretty(&other).unwrap()).unwrap();
+    let refused =
+        bootfly(&["pipeline", "--config", p.to_str().unwrap(), "--out", dir.join("r2").to_str().unwrap()]);
+    assert_eq!(refused.status.code(), Some(64), "{}", String::from_utf8_lossy(&refused.stderr));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("`pixels.encoder`"));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -187,8 +187,7 @@ impl Worker {
         } else {
             let venv =
                 VecEnv::with_track(&env, track, n, a.seed).map_err(|e| bad("num_envs", e.to_string()))?;
-            let input =
-                if phase == Phase::Teacher { ActorInput::Teacher } else { ActorInput::StudentCorners };
+            let input = if phase == Phase::Teacher { ActorInput::Teacher } else { ActorInput::corners() };
             Envs::Source(Box::new(VecEnvSource::new(venv, t_len, input, a.seed ^ 0xac70)?))
         };
         Ok(Self {
@@ -350,6 +349,7 @@ pub fn to_frame_batch(b: &RolloutBatch, tag: BatchTag, history: usize) -> BatchD
 #[cfg(test)]
 mod tests {
     use super::*;
+    use learner::StudentObs;
     use learner::imitation::{CollectSpec, collect};
     use policy::burn::tensor::Device;
     use policy::{ActorConfig, NetConfig};
@@ -391,6 +391,7 @@ mod tests {
         let b = m.rollout(&teacher, &student, 0.5, t, tag()).unwrap();
         let spec = CollectSpec {
             env: &env,
+            obs: &StudentObs::corners(),
             track: &track,
             num_envs: n,
             steps_per_env: t,

@@ -50,7 +50,7 @@ pub async fn evaluate(
             env.student_obs = true;
             env.history = snap.history_len as usize;
             let protocol = if cfg.plan.rl.is_some() { &cfg.rl.eval } else { &cfg.il.eval };
-            (ActorInput::StudentCorners, *protocol)
+            (ActorInput::corners(), *protocol)
         } else {
             env.student_obs = false;
             (ActorInput::Teacher, cfg.teacher.eval)

@@ -7,7 +7,7 @@
 //! ```
 
 use learner::imitation::{CollectSpec, Expert, StudentTrainer, collect};
-use learner::{ActorInput, evaluate_policy};
+use learner::{ActorInput, StudentObs, evaluate_policy};
 use policy::ActorConfig;
 use policy::burn::tensor::Device;
 use sim::{EnvConfig, EvalConfig, Rng, ScriptedPilot, Track};
@@ -26,6 +26,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let expert = Expert::Scripted(ScriptedPilot::default());
     let spec = CollectSpec {
         env: &env,
+        obs: &StudentObs::corners(),
         track: &track,
         num_envs: 32,
         steps_per_env: steps,
@@ -81,7 +82,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let (tr, he) = (per_dim(&t, &data)?, per_dim(&t, &held)?);
             let ev = evaluate_policy(
                 &t.policy()?,
-                ActorInput::StudentCorners,
+                ActorInput::corners(),
                 &env,
                 track.clone(),
                 &EvalConfig { trials: 16, max_steps: 1500, ..EvalConfig::default() },

@@ -7,6 +7,7 @@
 //! cargo run --release -p learner --example visibility -- [scripted|path/to/policy.bin] [track] [steps_per_env]
 //! ```
 
+use learner::StudentObs;
 use learner::imitation::{CollectSpec, Expert, collect};
 use policy::Policy;
 use policy::burn::tensor::Device;
@@ -26,6 +27,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let track = Track::builtin(&name)?;
     let spec = CollectSpec {
         env: &env,
+        obs: &StudentObs::corners(),
         track: &track,
         num_envs: 16,
         steps_per_env: steps,

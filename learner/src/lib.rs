@@ -18,6 +18,8 @@
 //! - [`pipeline`]: teacher → imitation → RL for one track and method, writing a run directory.
 //! - [`encoder_pretrain`]: pretraining the frozen image encoder of pixel students on rendered
 //!   frames of perturbed scripted-pilot flights (regressing gate corners and the next gate's pose).
+//! - [`observe`]: what an actor network is fed — state, corner windows, or windows of frozen-encoder
+//!   embeddings of rendered frames (pixel students), built the same way for every consumer.
 //! - [`metrics`]: CleanRL-named JSON-lines metrics shared by the phases.
 //! - [`service`]: the learner as a gRPC service (remote actors feed the same algorithms).
 //!
@@ -31,6 +33,7 @@ pub mod finetune;
 pub mod gae;
 pub mod imitation;
 pub mod metrics;
+pub mod observe;
 pub mod pipeline;
 pub mod ppo;
 pub mod reward_norm;
@@ -41,7 +44,8 @@ pub mod vec_source;
 
 pub use error::LearnerError;
 pub use eval::{evaluate_policy, evaluate_policy_recorded};
+pub use observe::{ActorInput, ObsMode, Observer, PixelCamera, StudentObs};
 pub use ppo::{PpoConfig, PpoHyper, PpoLearner, UpdateStats};
 pub use rollout::{BatchMeta, EpisodeInfo, RolloutBatch, RolloutSource, SourceSpec};
 pub use teacher::{TeacherConfig, TeacherOutcome, TrainOptions};
-pub use vec_source::{ActorInput, VecEnvSource};
+pub use vec_source::VecEnvSource;

@@ -2,40 +2,12 @@
 //! synchronous collection, Sample Factory's "serial mode").
 
 use policy::Policy;
-use serde::{Deserialize, Serialize};
 use sim::{EpisodeStats, Outcome, Rng, TEACHER_OBS_DIM, VecEnv};
 
 use crate::error::LearnerError;
+pub use crate::observe::ActorInput;
+use crate::observe::Observer;
 use crate::rollout::{BatchMeta, EpisodeInfo, RolloutBatch, RolloutSource, SourceSpec};
-
-/// What the actor network is fed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ActorInput {
-    /// The privileged state (teacher).
-    #[default]
-    Teacher,
-    /// The H-frame gate-corner history (student); the env must have `student_obs = true`.
-    StudentCorners,
-}
-
-impl ActorInput {
-    /// Width of the actor observation for an env config.
-    pub fn obs_dim(self, env: &sim::EnvConfig) -> usize {
-        match self {
-            ActorInput::Teacher => TEACHER_OBS_DIM,
-            ActorInput::StudentCorners => env.student_obs_dim(),
-        }
-    }
-
-    /// The actor's slice of a vec-env's current observations.
-    pub fn observe(self, env: &VecEnv) -> &[f32] {
-        match self {
-            ActorInput::Teacher => env.teacher_obs(),
-            ActorInput::StudentCorners => env.student_obs(),
-        }
-    }
-}
 
 impl From<&EpisodeStats> for EpisodeInfo {
     fn from(s: &EpisodeStats) -> Self {
@@ -53,7 +25,7 @@ impl From<&EpisodeStats> for EpisodeInfo {
 pub struct VecEnvSource {
     env: VecEnv,
     t_len: usize,
-    input: ActorInput,
+    observer: Observer,
     policy: Option<(Policy, u64)>,
     rng: Rng,
     actions: Vec<f32>,
@@ -70,17 +42,13 @@ impl VecEnvSource {
         if t_len == 0 {
             return Err(LearnerError::Config { key: "rollout_steps", reason: "must be ≥ 1".into() });
         }
-        if input == ActorInput::StudentCorners && !env.config().student_obs {
-            return Err(LearnerError::Config {
-                key: "env.student_obs",
-                reason: "a student actor needs student observations enabled".into(),
-            });
-        }
+        let mut observer = Observer::new(&input, &env)?;
+        observer.begin(&env)?;
         let n = env.num_envs();
         Ok(Self {
             env,
             t_len,
-            input,
+            observer,
             policy: None,
             rng: Rng::derive(seed, 0x50c3),
             actions: vec![0.0; n * 4],
@@ -114,7 +82,7 @@ impl RolloutSource for VecEnvSource {
         SourceSpec {
             n_envs: self.env.num_envs(),
             t_len: self.t_len,
-            actor_obs_dim: self.input.obs_dim(self.env.config()),
+            actor_obs_dim: self.observer.input().obs_dim(self.env.config()),
             critic_obs_dim: TEACHER_OBS_DIM,
             action_dim: 4,
         }
@@ -150,13 +118,14 @@ impl RolloutSource for VecEnvSource {
         self.seq += 1;
         self.last_episodes.clear();
         for t in 0..self.t_len {
-            let obs = self.input.observe(&self.env);
+            let obs = self.observer.actor_obs(&self.env);
             b.actor_obs.extend_from_slice(obs);
             b.critic_obs.extend_from_slice(self.env.teacher_obs());
             policy.act(obs, n, Some(&mut self.rng), &mut self.actions, &mut self.logp)?;
             b.actions.extend_from_slice(&self.actions);
             b.logp.extend_from_slice(&self.logp);
             self.env.step(&self.actions);
+            self.observer.advance(&self.env)?;
             b.rewards.extend_from_slice(self.env.rewards());
             b.terminated.extend_from_slice(self.env.terminated());
             b.truncated.extend_from_slice(self.env.truncated());

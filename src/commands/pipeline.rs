@@ -57,8 +57,10 @@ impl From<MethodArg> for Method {
 pub enum ObsArg {
     /// projected gate corners
     Corners,
-    /// image embeddings (not wired into the pipeline yet)
+    /// frozen-encoder embeddings of rendered camera frames
     Pixels,
+    /// corners and embeddings, each through its own TCN
+    Both,
 }
 
 #[derive(Args, Debug)]
@@ -90,6 +92,10 @@ pub struct PipelineArgs {
     /// skips Phase I)
     #[arg(long)]
     pub teacher: Option<PathBuf>,
+    /// a frozen encoder artifact for --obs pixels/both (`bootfly pretrain-encoder`); without one
+    /// the run pretrains its own into <out>/encoder/
+    #[arg(long)]
+    pub encoder: Option<PathBuf>,
     /// an imitation-trained student.bin to fine-tune (skips Phase II; methods with IL + RL)
     #[arg(long)]
     pub il_init: Option<PathBuf>,
@@ -182,9 +188,13 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
         cfg.env.track = t.clone();
     }
     match a.obs {
-        Some(ObsArg::Corners) => cfg.obs = ObsMode::Corners,
-        Some(ObsArg::Pixels) => cfg.obs = ObsMode::Pixels,
+        Some(ObsArg::Corners) => cfg.set_obs(ObsMode::Corners),
+        Some(ObsArg::Pixels) => cfg.set_obs(ObsMode::Pixels),
+        Some(ObsArg::Both) => cfg.set_obs(ObsMode::Both),
         None => {}
+    }
+    if let Some(p) = &a.encoder {
+        cfg.pixels.encoder = Some(p.clone());
     }
     if let Some(h) = a.history {
         cfg.set_history(h);

@@ -24,9 +24,10 @@ use crate::finetune::adaptive::{AdaptiveState, AlphaSource};
 use crate::finetune::config::{FinetuneConfig, RlMethod};
 use crate::imitation::run::{episode_metrics, eval_metrics};
 use crate::metrics::{MetricsLine, MetricsSink, remove_phase, truncate_phase};
+use crate::observe::{ActorInput, StudentObs};
 use crate::ppo::{PpoHyper, PpoLearner, UpdateStats};
 use crate::rollout::{RolloutBatch, RolloutSource};
-use crate::vec_source::{ActorInput, VecEnvSource};
+use crate::vec_source::VecEnvSource;
 
 /// Metrics phase of Phase III lines (iteration = PPO updates done; 0 = the initial evaluation).
 pub const PHASE: &str = "rl";
@@ -49,6 +50,8 @@ pub struct RlSetup<'a> {
     pub method: RlMethod,
     /// The student's env: `student_obs = true`, `history` = H.
     pub env: &'a EnvConfig,
+    /// What a student frame is.
+    pub obs: &'a StudentObs,
     pub track: &'a Track,
     /// The imitation-trained student (`None` only for `scratch`).
     pub init: Option<&'a Policy>,
@@ -132,7 +135,7 @@ fn source_for_segment(
     let env_seed = Rng::derive(s.seed, 0x5e6_0000 + segment).next_u64();
     let venv = VecEnv::with_track(s.env, s.track.clone(), s.cfg.num_envs, env_seed)
         .map_err(|e| LearnerError::Sim(e.to_string()))?;
-    let mut src = VecEnvSource::new(venv, s.cfg.rollout_steps, ActorInput::StudentCorners, s.seed)?;
+    let mut src = VecEnvSource::new(venv, s.cfg.rollout_steps, ActorInput::Student(s.obs.clone()), s.seed)?;
     if let Some(r) = rng {
         src.set_rng_state(r);
     }
@@ -140,7 +143,8 @@ fn source_for_segment(
 }
 
 fn evaluate(s: &RlSetup<'_>, policy: &Policy) -> Result<EvalReport, LearnerError> {
-    let mut r = evaluate_policy(policy, ActorInput::StudentCorners, s.env, s.track.clone(), &s.cfg.eval)?;
+    let mut r =
+        evaluate_policy(policy, ActorInput::Student(s.obs.clone()), s.env, s.track.clone(), &s.cfg.eval)?;
     r.episodes.clear();
     Ok(r)
 }

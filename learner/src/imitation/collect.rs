@@ -3,8 +3,8 @@
 //!
 //! β = 1 is behaviour cloning (teacher rollouts); DAgger rounds lower it. Both policies act with
 //! their mean (deterministic) action. The student's input window is rebuilt from the dataset
-//! itself (the vec-env only emits its newest corner frame), which is the same code path that
-//! builds training minibatches.
+//! itself (only the newest frame of each env is observed: corners, or the frozen encoder's
+//! embedding of the rendered view), which is the same code path that builds training minibatches.
 
 use policy::Policy;
 use sim::{EnvConfig, EpisodeStats, Rng, TEACHER_OBS_DIM, Track, VecEnv};
@@ -12,6 +12,7 @@ use sim::{EnvConfig, EpisodeStats, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 use crate::error::LearnerError;
 use crate::imitation::dataset::{EpisodeRecorder, FrameDataset};
 use crate::imitation::expert::Expert;
+use crate::observe::{ActorInput, Observer, StudentObs};
 
 /// What one collection pass did.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -36,6 +37,8 @@ impl CollectOutput {
 pub struct CollectSpec<'a> {
     /// Must have `student_obs = true`; `history` is the student's H.
     pub env: &'a EnvConfig,
+    /// What a student frame is (corners, pixels or both).
+    pub obs: &'a StudentObs,
     pub track: &'a Track,
     pub num_envs: usize,
     pub steps_per_env: usize,
@@ -71,14 +74,14 @@ pub fn collect(
         return Err(LearnerError::Config { key: "il.beta", reason: "β < 1 needs a student to act".into() });
     }
     if let Some(s) = student
-        && s.obs_dim() != env.student_obs_dim()
+        && s.obs_dim() != spec.obs.window_dim(env)
     {
         return Err(LearnerError::Config {
             key: "il.history",
             reason: format!(
                 "student takes {} inputs, env history gives {}",
                 s.obs_dim(),
-                env.student_obs_dim()
+                spec.obs.window_dim(env)
             ),
         });
     }
@@ -86,8 +89,10 @@ pub fn collect(
     let mut venv = VecEnv::with_track(env, spec.track.clone(), n, spec.env_seed)
         .map_err(|e| LearnerError::Sim(e.to_string()))?
         .frames_only();
+    let mut observer = Observer::new(&ActorInput::Student(spec.obs.clone()), &venv)?;
+    observer.begin(&venv)?;
     let total = n * spec.steps_per_env;
-    let mut data = FrameDataset::new(env.corner_dim(), 4, -1.0);
+    let mut data = FrameDataset::new(observer.frame_dim(), 4, observer.pad());
     data.reserve(total);
     let mut out = CollectOutput {
         teacher_acted: Vec::with_capacity(total),
@@ -97,11 +102,11 @@ pub fn collect(
     let mut rec = EpisodeRecorder::new(n);
     let (mut labels, mut student_act, mut actions) =
         (vec![0.0f32; n * 4], vec![0.0f32; n * 4], vec![0.0f32; n * 4]);
-    let mut windows = Vec::with_capacity(n * env.student_obs_dim());
+    let mut windows = Vec::with_capacity(n * spec.obs.window_dim(env));
     let mut acted = vec![false; n];
     for _ in 0..spec.steps_per_env {
         teacher.label(&venv, &mut labels);
-        let idx = rec.record(&mut data, venv.corner_frames(), &labels);
+        let idx = rec.record(&mut data, observer.frames(&venv), &labels);
         for a in acted.iter_mut() {
             *a = rng.bernoulli(spec.beta);
         }
@@ -120,6 +125,7 @@ pub fn collect(
             out.executed.extend_from_slice(&actions);
         }
         venv.step(&actions);
+        observer.advance(&venv)?;
         rec.end_step(venv.terminated(), venv.truncated());
         venv.drain_episodes_into(&mut out.episodes);
     }
@@ -156,8 +162,10 @@ mod tests {
         let track = Track::builtin("splits").unwrap();
         let (teacher, student) = policies(h);
         let (n, steps, beta) = (16, 100, 0.3);
+        let obs = StudentObs::corners();
         let spec = CollectSpec {
             env: &env,
+            obs: &obs,
             track: &track,
             num_envs: n,
             steps_per_env: steps,

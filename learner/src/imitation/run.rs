@@ -24,7 +24,7 @@ use crate::imitation::dataset::FrameDataset;
 use crate::imitation::expert::Expert;
 use crate::imitation::trainer::StudentTrainer;
 use crate::metrics::{MetricsLine, MetricsSink, remove_phase, truncate_phase};
-use crate::vec_source::ActorInput;
+use crate::observe::{ActorInput, StudentObs};
 
 /// Metrics phase of the loss lines (iteration = gradient step).
 pub const PHASE_STEPS: &str = "il";
@@ -47,6 +47,8 @@ pub struct IlSetup<'a> {
     pub student: &'a ActorConfig,
     /// The student's env: `student_obs = true`, `history` = H.
     pub env: &'a EnvConfig,
+    /// What a student frame is.
+    pub obs: &'a StudentObs,
     pub track: &'a Track,
     pub teacher: &'a Expert,
     pub seed: u64,
@@ -135,16 +137,17 @@ pub fn run_imitation_with(
 ) -> Result<IlOutcome, LearnerError> {
     let cfg = s.cfg;
     cfg.validate()?;
-    if !s.env.student_obs || s.student.obs_dim() != s.env.student_obs_dim() {
+    if !s.env.student_obs || s.student.obs_dim() != s.obs.window_dim(s.env) {
         return Err(LearnerError::Config {
             key: "il.student",
             reason: format!(
-                "student input {} must be the env's H × corner frame = {}",
+                "student input {} must be the env's H × student frame = {}",
                 s.student.obs_dim(),
-                s.env.student_obs_dim()
+                s.obs.window_dim(s.env)
             ),
         });
     }
+    let new_dataset = || FrameDataset::new(s.obs.frame_dim(s.env), 4, s.obs.mode().pad());
     let ckpt = s.dir.map(|d| d.join("checkpoint"));
     let resume_from = ckpt.as_ref().filter(|c| s.resume && c.join("state.json").is_file());
     let (mut trainer, mut st, mut data) = match resume_from {
@@ -152,7 +155,7 @@ pub fn run_imitation_with(
             let trainer = StudentTrainer::load(c, &s.device, cfg.threads, cfg.max_grad_norm)?;
             let st = read_state(c)?;
             let dir = s.dir.expect("resume has a dir");
-            let mut data = FrameDataset::new(s.env.corner_dim(), 4, -1.0);
+            let mut data = new_dataset();
             for r in 0..st.rounds_done {
                 let p = data_path(dir, r);
                 let bytes = fs::read(&p).map_err(|e| LearnerError::io(&p, e))?;
@@ -163,7 +166,7 @@ pub fn run_imitation_with(
         None => {
             let trainer = StudentTrainer::new(s.student, s.seed, &s.device, cfg.threads, cfg.max_grad_norm)?;
             let st = IlState { shuffle_rng: Rng::derive(s.seed, 0x5bad_0001).state(), ..IlState::default() };
-            (trainer, st, FrameDataset::new(s.env.corner_dim(), 4, -1.0))
+            (trainer, st, new_dataset())
         }
     };
     let mut shuffle = Rng::from_state(st.shuffle_rng);
@@ -182,6 +185,7 @@ pub fn run_imitation_with(
         let t0 = Instant::now();
         let spec = CollectSpec {
             env: s.env,
+            obs: s.obs,
             track: s.track,
             num_envs: cfg.num_envs,
             steps_per_env: plan[r],
@@ -262,7 +266,7 @@ pub fn run_imitation_with(
         if cfg.eval.trials > 0 {
             let report = evaluate_policy(
                 &trainer.policy()?,
-                ActorInput::StudentCorners,
+                ActorInput::Student(s.obs.clone()),
                 s.env,
                 s.track.clone(),
                 &cfg.eval,

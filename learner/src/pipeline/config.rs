@@ -5,11 +5,13 @@ use std::path::PathBuf;
 
 use policy::{ActorConfig, NetConfig};
 use serde::{Deserialize, Serialize};
-use sim::{EnvConfig, EvalConfig, ScriptedPilot, TEACHER_OBS_DIM};
+use sim::{EnvConfig, EvalConfig, RenderConfig, ScriptedPilot, TEACHER_OBS_DIM};
 
+use crate::encoder_pretrain::PretrainConfig;
 use crate::error::LearnerError;
 use crate::finetune::{FinetuneConfig, RlMethod};
 use crate::imitation::{IlMethod, ImitationConfig};
+pub use crate::observe::ObsMode;
 use crate::ppo::PpoConfig;
 use crate::teacher::TeacherConfig;
 
@@ -71,17 +73,6 @@ impl Method {
     }
 }
 
-/// What the student sees.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum ObsMode {
-    /// H frames of 16 projected gate corners (32 floats).
-    #[default]
-    Corners,
-    /// H frames of image embeddings (not wired into the pipeline yet).
-    Pixels,
-}
-
 /// Phase I: load a teacher, train one, or use the scripted pilot as the expert.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -93,6 +84,18 @@ pub struct TeacherPhase {
     pub pilot: Option<ScriptedPilot>,
     /// Training settings; its `env` and `seed` are replaced by the pipeline's.
     pub train: TeacherConfig,
+}
+
+/// The camera of pixel students (`obs = "pixels"` or `"both"`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PixelsConfig {
+    /// A frozen encoder artifact (`bootfly pretrain-encoder`). Without one the pipeline pretrains
+    /// an encoder with `pretrain` into `<run>/encoder/encoder.bin` first.
+    pub encoder: Option<PathBuf>,
+    /// The scene the student's camera renders; its resolution must be the encoder's.
+    pub render: RenderConfig,
+    pub pretrain: PretrainConfig,
 }
 
 /// One pipeline run.
@@ -108,6 +111,8 @@ pub struct PipelineConfig {
     /// phase from `obs` and `history`).
     pub env: EnvConfig,
     pub teacher: TeacherPhase,
+    /// Renderer and frozen encoder of pixel students (unused with corners).
+    pub pixels: PixelsConfig,
     /// An imitation-trained student (`student.bin` / `il/student.bin` of another run) to start RL
     /// from: skips Phase II (and Phase I, unless `teacher.path` or `teacher.pilot` is given for
     /// the table). Lets several fine-tuning methods share one imitation phase.
@@ -144,6 +149,7 @@ impl PipelineConfig {
             seed: 1,
             env,
             teacher: TeacherPhase::default(),
+            pixels: PixelsConfig::default(),
             il_init: None,
             student: ActorConfig::student_corners(32),
             il: ImitationConfig::default(),
@@ -199,6 +205,27 @@ impl PipelineConfig {
         }
     }
 
+    /// Changes what the student sees, and its TCN streams to match: corners (32 floats a frame),
+    /// the encoder's embedding (`pixels.pretrain.embed` wide; a given encoder artifact is checked
+    /// against it when loaded), or both, each through its own TCN stream.
+    pub fn set_obs(&mut self, mode: ObsMode) {
+        self.obs = mode;
+        let want = self.student_streams();
+        if let NetConfig::Tcn { tcn, .. } = &mut self.student.net {
+            tcn.streams = want;
+        }
+    }
+
+    /// The TCN streams the student needs for `obs`.
+    pub fn student_streams(&self) -> Vec<usize> {
+        let (corners, embed) = (self.env.corner_dim(), self.pixels.pretrain.embed);
+        match self.obs {
+            ObsMode::Corners => vec![corners],
+            ObsMode::Pixels => vec![embed],
+            ObsMode::Both => vec![corners, embed],
+        }
+    }
+
     /// Changes H everywhere it appears (the student's TCN and the envs).
     pub fn set_history(&mut self, h: usize) {
         self.history = h;
@@ -219,21 +246,40 @@ impl PipelineConfig {
 
     pub fn validate(&self) -> Result<(), LearnerError> {
         let bad = |key, reason: String| Err(LearnerError::Config { key, reason });
-        if self.obs == ObsMode::Pixels {
-            return bad("obs", "the pixel student is not wired into the pipeline yet; use `corners`".into());
-        }
         if self.history == 0 {
             return bad("history", "must be ≥ 1".into());
         }
         self.env.validate().map_err(|e| LearnerError::Config { key: "env", reason: e.to_string() })?;
-        let want = self.history * self.env.corner_dim();
+        let streams = self.student_streams();
+        let want = self.history * streams.iter().sum::<usize>();
         if self.student.obs_dim() != want {
             return bad(
                 "student",
-                format!("the student takes {} inputs, H × corner frame is {want}", self.student.obs_dim()),
+                format!(
+                    "the student takes {} inputs, H × {:?} frame is {want}",
+                    self.student.obs_dim(),
+                    self.obs
+                ),
+            );
+        }
+        if let NetConfig::Tcn { tcn, .. } = &self.student.net
+            && tcn.streams != streams
+        {
+            return bad(
+                "student.net.tcn.streams",
+                format!("{:?} for {:?} frames, need {streams:?}", tcn.streams, self.obs),
             );
         }
         self.student.validate()?;
+        if self.obs.uses_pixels() {
+            if self.pixels.encoder.is_none() {
+                self.pixels.pretrain.validate(&self.pixels.render)?;
+            }
+            self.pixels
+                .render
+                .validate()
+                .map_err(|e| LearnerError::Config { key: "pixels.render", reason: e.to_string() })?;
+        }
         if self.teacher.path.is_some() && self.teacher.pilot.is_some() {
             return bad("teacher.pilot", "give either a teacher path or the scripted pilot".into());
         }
@@ -316,7 +362,10 @@ mod tests {
         assert!(matches!(c.validate(), Err(LearnerError::Config { key: "student", .. })));
         c.set_history(16);
         c.obs = ObsMode::Pixels;
-        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "obs", .. })));
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "student", .. })));
+        c.set_obs(ObsMode::Both);
+        assert!(c.validate().is_ok());
+        assert_eq!(c.student.obs_dim(), 16 * (32 + 128));
         assert!(PipelineConfig::preset("huge", Method::Ours, "splits").is_err());
     }
 }

@@ -4,6 +4,7 @@
 //! ```text
 //! <run>/config.toml        the resolved PipelineConfig (a resumed run must match it)
 //! <run>/metrics.jsonl      every phase's metrics, CleanRL names (see crate::metrics)
+//! <run>/encoder/         pixel students without a given encoder: encoder.bin, report.json
 //! <run>/teacher/           Phase I run (config, metrics, checkpoint/, policy.bin) unless loaded
 //! <run>/il/                Phase II: checkpoint/, data/ (while running), student.bin
 //! <run>/rl/                Phase III: checkpoint/, policy.bin
@@ -18,6 +19,6 @@ pub mod report;
 pub mod run;
 pub mod svg;
 
-pub use config::{Method, ObsMode, PipelineConfig, TeacherPhase};
+pub use config::{Method, ObsMode, PipelineConfig, PixelsConfig, TeacherPhase};
 pub use report::{EvalRow, EvalTable};
 pub use run::{PipelineOutcome, RunOptions, RunSummary, Stop, run_pipeline};

@@ -4,22 +4,25 @@
 
 use std::fs;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
-use policy::Policy;
 use policy::burn::tensor::Device;
+use policy::{FrozenEncoder, Policy};
 use serde::{Deserialize, Serialize};
 use sim::{EnvConfig, TEACHER_OBS_DIM, Track};
 
+use crate::checkpoint::write_dir_atomic;
+use crate::encoder_pretrain::pretrain;
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
 use crate::finetune::{self, RlSetup, run_finetune};
 use crate::imitation::{self, Expert, IlSetup, run_imitation};
 use crate::metrics::{MetricsLine, MetricsSink, read_metrics, remove_phase, truncate_phase};
+use crate::observe::{ActorInput, PixelCamera, StudentObs};
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::report::{EvalRow, EvalTable, write_plots};
 use crate::teacher::{IterationReport, TrainOptions, train};
-use crate::vec_source::ActorInput;
 
 /// Where to stop early (after that phase's checkpoint) — interruption tests, time slicing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,6 +47,8 @@ pub struct RunOptions<'a> {
 pub struct RunSummary {
     pub method: String,
     pub track: String,
+    /// Pretraining the frozen encoder of a pixel student (0 when loaded or unused).
+    pub encoder_wall_s: f64,
     pub teacher_steps: u64,
     pub teacher_wall_s: f64,
     pub il_steps: u64,
@@ -195,10 +200,73 @@ fn teacher_phase(
     Ok(Expert::Learned(Box::new(out.policy)))
 }
 
+/// What the student sees. Pixel modes need the frozen encoder: the configured artifact, the one
+/// an earlier invocation of this run pretrained, or a fresh pretraining into `<run>/encoder/`
+/// (its loss curve goes to the metrics as phase `encoder`).
+fn student_obs(
+    cfg: &PipelineConfig,
+    track: &Track,
+    dir: &Path,
+    opts: &RunOptions<'_>,
+    metrics: &mut MetricsSink<'_>,
+    summary: &mut RunSummary,
+) -> Result<StudentObs, LearnerError> {
+    if !cfg.obs.uses_pixels() {
+        return Ok(StudentObs::corners());
+    }
+    let own = dir.join("encoder");
+    let path = cfg.pixels.encoder.clone().unwrap_or_else(|| own.join("encoder.bin"));
+    if cfg.pixels.encoder.is_none() && !path.is_file() {
+        let started = Instant::now();
+        let mut failed = None;
+        let out = pretrain(
+            &cfg.pixels.pretrain,
+            &cfg.env,
+            track,
+            &cfg.pixels.render,
+            cfg.seed,
+            &opts.device,
+            |p| {
+                let mut l = MetricsLine::new("encoder", p.step as u64, 0);
+                l.set("losses/encoder_train_mse", p.train).set("losses/encoder_heldout_mse", p.heldout);
+                if let Err(e) = metrics.write(&l)
+                    && failed.is_none()
+                {
+                    failed = Some(e);
+                }
+            },
+        )?;
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        let report = serde_json::to_vec_pretty(&out.report).map_err(cfg_err)?;
+        write_dir_atomic(&own, &[("encoder.bin", out.encoder.to_bytes()?), ("report.json", report)])?;
+        summary.encoder_wall_s = started.elapsed().as_secs_f64();
+    }
+    let encoder = FrozenEncoder::from_bytes(&read(&path)?, &opts.device)?;
+    let camera = PixelCamera::new(cfg.pixels.render, Arc::new(encoder))?;
+    let obs = StudentObs::new(cfg.obs, Some(camera))?;
+    let have = obs.streams(&cfg.student_env());
+    if have != cfg.student_streams() {
+        return Err(LearnerError::Config {
+            key: "pixels.encoder",
+            reason: format!(
+                "{} gives {:?}-float frames, the student's TCN streams are {:?} (pixels.pretrain.embed)",
+                path.display(),
+                have,
+                cfg.student_streams()
+            ),
+        });
+    }
+    Ok(obs)
+}
+
 /// Phase II: a finished student in the run directory, or imitation of `teacher` (resumed when a
 /// checkpoint exists). `None` without a teacher (no imitation phase) or when stopped early.
+#[allow(clippy::too_many_arguments)]
 fn imitation_phase(
     cfg: &PipelineConfig,
+    obs: &StudentObs,
     track: &Track,
     il_dir: &Path,
     teacher: Option<&Expert>,
@@ -216,6 +284,7 @@ fn imitation_phase(
             cfg: &cfg.il,
             student: &cfg.student,
             env: &student_env,
+            obs,
             track,
             teacher,
             seed: cfg.seed,
@@ -270,6 +339,8 @@ pub fn run_pipeline(
     let unfinished =
         |summary: RunSummary| PipelineOutcome { finished: false, student: None, table: None, summary };
 
+    let obs = student_obs(&cfg, track, dir, &opts, &mut metrics, &mut summary)?;
+    let student_input = ActorInput::Student(obs.clone());
     let teacher = if cfg.has_teacher() {
         Some(teacher_phase(&cfg, dir, &opts, &mut metrics, &mut summary)?)
     } else {
@@ -278,20 +349,21 @@ pub fn run_pipeline(
 
     let il_student = if let Some(p) = &cfg.il_init {
         let s = Policy::from_bytes(&read(p)?, &opts.device)?;
-        if s.obs_dim() != student_env.student_obs_dim() {
+        if s.obs_dim() != obs.window_dim(&student_env) {
             return Err(LearnerError::Config {
                 key: "il_init",
                 reason: format!(
-                    "{} takes {} inputs, H × corners is {}",
+                    "{} takes {} inputs, H × {:?} frame is {}",
                     p.display(),
                     s.obs_dim(),
-                    student_env.student_obs_dim()
+                    cfg.obs,
+                    obs.window_dim(&student_env)
                 ),
             });
         }
         Some(s)
     } else {
-        imitation_phase(&cfg, track, &il_dir, teacher.as_ref(), &opts, &mut metrics, &mut summary)?
+        imitation_phase(&cfg, &obs, track, &il_dir, teacher.as_ref(), &opts, &mut metrics, &mut summary)?
     };
     if cfg.method.il().is_some() && il_student.is_none() {
         return Ok(unfinished(summary));
@@ -308,6 +380,7 @@ pub fn run_pipeline(
                     cfg: &rl,
                     method,
                     env: &student_env,
+                    obs: &obs,
                     track,
                     init: il_student.as_ref(),
                     student: &cfg.student,
@@ -349,11 +422,10 @@ pub fn run_pipeline(
             imitation::IlMethod::Bc => "bc (init)",
             imitation::IlMethod::Dagger => "dagger (init)",
         };
-        let r = evaluate_policy(s, ActorInput::StudentCorners, &student_env, track.clone(), &cfg.eval)?;
+        let r = evaluate_policy(s, student_input.clone(), &student_env, track.clone(), &cfg.eval)?;
         rows.push(EvalRow::new(name, &r));
     }
-    let r =
-        evaluate_policy(&final_student, ActorInput::StudentCorners, &student_env, track.clone(), &cfg.eval)?;
+    let r = evaluate_policy(&final_student, student_input, &student_env, track.clone(), &cfg.eval)?;
     rows.push(EvalRow::new(cfg.method.name(), &r));
     summary.eval_wall_s = t_eval.elapsed().as_secs_f64();
     let table = EvalTable {

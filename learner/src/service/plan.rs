@@ -28,6 +28,7 @@ use crate::error::LearnerError;
 use crate::finetune::{FinetuneConfig, RlMethod};
 use crate::imitation::{Expert, IlSetup, ImitationConfig, rewind_metrics, run_imitation_with};
 use crate::metrics::{MetricsLine, MetricsSink};
+use crate::observe::StudentObs;
 use crate::service::hub::PolicyHub;
 use crate::service::il::{GrpcRounds, il_snapshot, round_version, to_record};
 use crate::service::ledger::Ledger;
@@ -277,10 +278,13 @@ fn il_phase(
             teacher_bytes: teacher_bytes.clone(),
             queue: svc.queue_batches,
         };
+        // Remote actors send corner frames (pixel students are in-process only so far).
+        let obs = StudentObs::corners();
         let setup = IlSetup {
             cfg: il,
             student: &plan.student,
             env: &env,
+            obs: &obs,
             track: &track,
             teacher: &expert,
             seed: plan.teacher.seed,

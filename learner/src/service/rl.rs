@@ -26,6 +26,7 @@ use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::finetune::run::{apply_schedule, new_learner};
 use crate::finetune::{AdaptiveState, FinetuneConfig, RlMethod, RlSetup};
+use crate::observe::StudentObs;
 use crate::ppo::PpoLearner;
 use crate::rollout::{RolloutBatch, RolloutSource, SourceSpec};
 use crate::service::hub::PolicyHub;
@@ -107,6 +108,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
             cfg,
             method: ph.method,
             env: ph.env,
+            obs: &StudentObs::corners(),
             track: &track,
             init: ph.init,
             student: ph.student,

@@ -1,0 +1,408 @@
+//! What an actor network is fed, for every observation mode (DESIGN.md §5).
+//!
+//! The teacher sees the privileged state and a corner student the H-frame corner history, both
+//! computed by `sim::VecEnv` itself. A pixel student's frame is an image embedding: every env's
+//! camera view is rendered (`sim::render_batch`), the batch goes through the frozen encoder once,
+//! and the H-frame window of embeddings (optionally next to the corners: "both") is kept here,
+//! outside the pure simulator, because the encoder is a burn network.
+//!
+//! [`Observer`] is the one place that knows this: rollouts, imitation collection and evaluation
+//! call [`Observer::begin`] on fresh envs and [`Observer::advance`] after every step, then read
+//! [`Observer::actor_obs`] (windows, or the state) or [`Observer::frames`] (newest frames only,
+//! for datasets that build windows themselves).
+
+use std::fmt;
+use std::sync::Arc;
+
+use policy::FrameEncoder;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use sim::{BatchScratch, EnvConfig, RenderConfig, Renderer, TEACHER_OBS_DIM, VecEnv, render_batch};
+
+use crate::error::LearnerError;
+
+/// What one student frame holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ObsMode {
+    /// 16 projected gate corners (32 floats).
+    #[default]
+    Corners,
+    /// The frozen encoder's embedding of the rendered camera frame.
+    Pixels,
+    /// Corners followed by the embedding (the student gives each its own TCN stream).
+    Both,
+}
+
+impl ObsMode {
+    pub fn uses_pixels(self) -> bool {
+        self != ObsMode::Corners
+    }
+
+    /// Window slots before an episode's first frame. Corners pad with −1 (an empty corner slot,
+    /// `sim::FrameHistory`'s convention); embeddings with 0 (the wire's `EMBEDDING_FRAMES` fill).
+    /// A mixed frame pads with −1 everywhere: the embedding is a ReLU output (≥ 0), so −1 is as
+    /// unambiguous there, and one value keeps the dataset's padding a single number.
+    pub fn pad(self) -> f32 {
+        match self {
+            ObsMode::Pixels => 0.0,
+            ObsMode::Corners | ObsMode::Both => -1.0,
+        }
+    }
+}
+
+/// The camera a pixel student looks through: the renderer settings and the frozen encoder whose
+/// resolution they match.
+#[derive(Clone)]
+pub struct PixelCamera {
+    render: RenderConfig,
+    encoder: Arc<dyn FrameEncoder>,
+}
+
+impl fmt::Debug for PixelCamera {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("PixelCamera")
+            .field("render", &self.render)
+            .field("embed_dim", &self.encoder.embed_dim())
+            .finish()
+    }
+}
+
+impl PixelCamera {
+    /// `render`'s resolution must be the encoder's.
+    pub fn new(render: RenderConfig, encoder: Arc<dyn FrameEncoder>) -> Result<Self, LearnerError> {
+        render.validate().map_err(|e| LearnerError::Config { key: "render", reason: e.to_string() })?;
+        let (w, h) = encoder.resolution();
+        if (render.width as usize, render.height as usize) != (w, h) {
+            return Err(LearnerError::Config {
+                key: "render",
+                reason: format!(
+                    "renders {}×{} but the encoder takes {w}×{h} frames",
+                    render.width, render.height
+                ),
+            });
+        }
+        Ok(Self { render, encoder })
+    }
+
+    pub fn render(&self) -> &RenderConfig {
+        &self.render
+    }
+
+    pub fn encoder(&self) -> &Arc<dyn FrameEncoder> {
+        &self.encoder
+    }
+
+    pub fn embed_dim(&self) -> usize {
+        self.encoder.embed_dim()
+    }
+}
+
+/// A student's observation: the mode and, for pixel modes, the camera.
+#[derive(Clone, Debug)]
+pub struct StudentObs {
+    mode: ObsMode,
+    camera: Option<PixelCamera>,
+}
+
+impl StudentObs {
+    /// Gate corners only (what `sim` computes by itself).
+    pub fn corners() -> Self {
+        Self { mode: ObsMode::Corners, camera: None }
+    }
+
+    /// `mode` with its camera; pixel modes need one, corners none.
+    pub fn new(mode: ObsMode, camera: Option<PixelCamera>) -> Result<Self, LearnerError> {
+        match (mode.uses_pixels(), camera.is_some()) {
+            (true, false) => {
+                Err(LearnerError::Config { key: "obs", reason: format!("{mode:?} needs an image encoder") })
+            }
+            (false, true) => Ok(Self { mode, camera: None }),
+            _ => Ok(Self { mode, camera }),
+        }
+    }
+
+    pub fn mode(&self) -> ObsMode {
+        self.mode
+    }
+
+    pub fn camera(&self) -> Option<&PixelCamera> {
+        self.camera.as_ref()
+    }
+
+    /// Floats in one frame (`Both`: corners first).
+    pub fn frame_dim(&self, env: &EnvConfig) -> usize {
+        let embed = self.camera.as_ref().map_or(0, PixelCamera::embed_dim);
+        match self.mode {
+            ObsMode::Corners => env.corner_dim(),
+            ObsMode::Pixels => embed,
+            ObsMode::Both => env.corner_dim() + embed,
+        }
+    }
+
+    /// The per-frame widths of the student's TCN streams, in frame order.
+    pub fn streams(&self, env: &EnvConfig) -> Vec<usize> {
+        match self.mode {
+            ObsMode::Both => vec![env.corner_dim(), self.frame_dim(env) - env.corner_dim()],
+            _ => vec![self.frame_dim(env)],
+        }
+    }
+
+    /// H frames: the student's input width.
+    pub fn window_dim(&self, env: &EnvConfig) -> usize {
+        env.history * self.frame_dim(env)
+    }
+}
+
+/// What an actor network is fed.
+#[derive(Clone, Debug, Default)]
+pub enum ActorInput {
+    /// The privileged state (teacher).
+    #[default]
+    Teacher,
+    /// The H-frame student history; the env must have `student_obs = true`.
+    Student(StudentObs),
+}
+
+impl ActorInput {
+    /// The corner student.
+    pub fn corners() -> Self {
+        ActorInput::Student(StudentObs::corners())
+    }
+
+    /// Width of the actor observation for an env config.
+    pub fn obs_dim(&self, env: &EnvConfig) -> usize {
+        match self {
+            ActorInput::Teacher => TEACHER_OBS_DIM,
+            ActorInput::Student(s) => s.window_dim(env),
+        }
+    }
+
+    pub fn is_student(&self) -> bool {
+        matches!(self, ActorInput::Student(_))
+    }
+}
+
+/// Rendered-and-encoded frames and their windows, one row per env.
+struct PixelState {
+    renderer: Renderer,
+    encoder: Arc<dyn FrameEncoder>,
+    with_corners: bool,
+    scratch: BatchScratch,
+    rgb: Vec<u8>,
+    embed: Vec<f32>,
+    frames: Vec<f32>,
+    windows: Vec<f32>,
+}
+
+/// Produces an actor's observations from a vec-env (see the module docs).
+pub struct Observer {
+    input: ActorInput,
+    history: usize,
+    frame_dim: usize,
+    pad: f32,
+    pixels: Option<Box<PixelState>>,
+}
+
+impl Observer {
+    /// For `venv`'s envs; a student needs `student_obs = true` on the env.
+    pub fn new(input: &ActorInput, venv: &VecEnv) -> Result<Self, LearnerError> {
+        let cfg = venv.config();
+        let n = venv.num_envs();
+        let (mut frame_dim, mut pad, mut pixels) = (0, 0.0, None);
+        if let ActorInput::Student(s) = input {
+            if !cfg.student_obs {
+                return Err(LearnerError::Config {
+                    key: "env.student_obs",
+                    reason: "a student actor needs student observations enabled".into(),
+                });
+            }
+            frame_dim = s.frame_dim(cfg);
+            pad = s.mode().pad();
+            if let Some(cam) = s.camera() {
+                let renderer = Renderer::new(cam.render(), &venv.shared().camera)
+                    .map_err(|e| LearnerError::Sim(e.to_string()))?;
+                let frame_len = renderer.frame_len();
+                pixels = Some(Box::new(PixelState {
+                    renderer,
+                    encoder: cam.encoder().clone(),
+                    with_corners: s.mode() == ObsMode::Both,
+                    scratch: BatchScratch::new(),
+                    rgb: vec![0; n * frame_len],
+                    embed: vec![0.0; n * cam.embed_dim()],
+                    frames: vec![pad; n * frame_dim],
+                    windows: vec![pad; n * cfg.history * frame_dim],
+                }));
+            }
+        }
+        Ok(Self { input: input.clone(), history: cfg.history, frame_dim, pad, pixels })
+    }
+
+    pub fn input(&self) -> &ActorInput {
+        &self.input
+    }
+
+    /// Floats per student frame (0 for the teacher).
+    pub fn frame_dim(&self) -> usize {
+        self.frame_dim
+    }
+
+    /// Window padding of this student's frames.
+    pub fn pad(&self) -> f32 {
+        self.pad
+    }
+
+    /// Every env just started an episode (a new vec-env, or after a reset of all of them).
+    pub fn begin(&mut self, venv: &VecEnv) -> Result<(), LearnerError> {
+        self.refresh(venv, None)
+    }
+
+    /// After `venv.step`: envs that ended an episode (and were reset) restart their window.
+    pub fn advance(&mut self, venv: &VecEnv) -> Result<(), LearnerError> {
+        if self.pixels.is_none() {
+            return Ok(());
+        }
+        // Copies of the flags: `refresh` borrows `self` mutably.
+        let restarted: Vec<bool> =
+            venv.terminated().iter().zip(venv.truncated()).map(|(t, u)| *t || *u).collect();
+        self.refresh(venv, Some(&restarted))
+    }
+
+    /// `restarted = None`: all envs start fresh.
+    fn refresh(&mut self, venv: &VecEnv, restarted: Option<&[bool]>) -> Result<(), LearnerError> {
+        let Some(px) = self.pixels.as_deref_mut() else { return Ok(()) };
+        let (f, h, pad) = (self.frame_dim, self.history, self.pad);
+        render_batch(&px.renderer, venv.envs(), &mut px.scratch, &mut px.rgb);
+        encode_parallel(px.encoder.as_ref(), &px.rgb, &mut px.embed)?;
+        let e = px.encoder.embed_dim();
+        let c = f - e;
+        let corners = venv.corner_frames();
+        for (i, frame) in px.frames.chunks_exact_mut(f).enumerate() {
+            if px.with_corners {
+                frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
+            }
+            frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
+        }
+        for (i, (window, frame)) in
+            px.windows.chunks_exact_mut(h * f).zip(px.frames.chunks_exact(f)).enumerate()
+        {
+            if restarted.is_none_or(|r| r[i]) {
+                window.fill(pad);
+            } else {
+                window.copy_within(f.., 0);
+            }
+            window[(h - 1) * f..].copy_from_slice(frame);
+        }
+        Ok(())
+    }
+
+    /// The actor network's input: the state, or each env's H-frame window (oldest first).
+    pub fn actor_obs<'a>(&'a self, venv: &'a VecEnv) -> &'a [f32] {
+        match (&self.input, &self.pixels) {
+            (ActorInput::Teacher, _) => venv.teacher_obs(),
+            (ActorInput::Student(_), Some(px)) => &px.windows,
+            (ActorInput::Student(_), None) => venv.student_obs(),
+        }
+    }
+
+    /// Each env's newest student frame (empty for the teacher).
+    pub fn frames<'a>(&'a self, venv: &'a VecEnv) -> &'a [f32] {
+        match (&self.input, &self.pixels) {
+            (ActorInput::Teacher, _) => &[],
+            (ActorInput::Student(_), Some(px)) => &px.frames,
+            (ActorInput::Student(_), None) => venv.corner_frames(),
+        }
+    }
+}
+
+/// Frames per encoder call when the batch is split across threads.
+const ENCODE_CHUNK: usize = 32;
+
+/// Encodes `rgb` into `out` on the rayon pool, in chunks: the encoder's kernels run on one
+/// thread per call, so splitting the batch is what uses both cores. The result does not depend
+/// on the split (each embedding is a function of its frame).
+fn encode_parallel(enc: &dyn FrameEncoder, rgb: &[u8], out: &mut [f32]) -> Result<(), LearnerError> {
+    let (fl, e) = (enc.frame_len(), enc.embed_dim());
+    out.par_chunks_mut(ENCODE_CHUNK * e)
+        .zip(rgb.par_chunks(ENCODE_CHUNK * fl))
+        .try_for_each(|(o, f)| enc.encode(f, f.len() / fl, o).map_err(LearnerError::from))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use policy::burn::tensor::Device;
+    use policy::{EncoderConfig, FrozenEncoder};
+
+    fn camera() -> PixelCamera {
+        let render = RenderConfig { width: 32, height: 24, ..RenderConfig::default() };
+        let mut enc = EncoderConfig::compact(32, 24);
+        enc.embed = 16;
+        let encoder = FrozenEncoder::random(&enc, 3, &Device::flex()).unwrap();
+        PixelCamera::new(render, Arc::new(encoder)).unwrap()
+    }
+
+    /// A pixel window is the encoder's output for the frames the env's camera saw, newest last,
+    /// padded at episode starts; "both" puts the env's corner frame before the embedding.
+    #[test]
+    fn pixel_windows_hold_the_encoded_camera_frames_and_restart_with_episodes() {
+        let h = 3;
+        let env = EnvConfig { student_obs: true, history: h, max_steps: 4, ..EnvConfig::default() };
+        let cam = camera();
+        for mode in [ObsMode::Pixels, ObsMode::Both] {
+            let obs = StudentObs::new(mode, Some(cam.clone())).unwrap();
+            let f = obs.frame_dim(&env);
+            assert_eq!(f, 16 + if mode == ObsMode::Both { 32 } else { 0 });
+            let mut venv = VecEnv::new(&env, 3, 7).unwrap();
+            let mut o = Observer::new(&ActorInput::Student(obs.clone()), &venv).unwrap();
+            o.begin(&venv).unwrap();
+            let renderer = Renderer::new(cam.render(), &venv.shared().camera).unwrap();
+            let mut rgb = vec![0u8; renderer.frame_len()];
+            let mut expect = vec![0.0f32; 16];
+            let mut history: Vec<Vec<Vec<f32>>> = vec![Vec::new(); 3];
+            for step in 0..6 {
+                for (i, env_i) in venv.envs().iter().enumerate() {
+                    renderer.render_env(&mut sim::RenderScratch::new(), env_i, &mut rgb);
+                    cam.encoder().encode(&rgb, 1, &mut expect).unwrap();
+                    let mut frame = Vec::new();
+                    if mode == ObsMode::Both {
+                        frame.extend_from_slice(&venv.corner_frames()[i * 32..(i + 1) * 32]);
+                    }
+                    frame.extend_from_slice(&expect);
+                    assert_eq!(&o.frames(&venv)[i * f..(i + 1) * f], frame.as_slice(), "step {step} env {i}");
+                    let restarted = step == 0 || venv.terminated()[i] || venv.truncated()[i];
+                    if restarted {
+                        history[i].clear();
+                    }
+                    history[i].push(frame);
+                    let mut want = vec![mode.pad(); h * f];
+                    for (k, fr) in history[i].iter().rev().take(h).enumerate() {
+                        want[(h - 1 - k) * f..(h - k) * f].copy_from_slice(fr);
+                    }
+                    let got = &o.actor_obs(&venv)[i * h * f..(i + 1) * h * f];
+                    for (g, w) in got.iter().zip(&want) {
+                        assert!((g - w).abs() < 1e-5, "step {step} env {i}: {g} vs {w}");
+                    }
+                }
+                venv.step(&[0.0; 12]);
+                o.advance(&venv).unwrap();
+            }
+            // max_steps 4: every env restarted within the 6 steps.
+            assert!(history.iter().all(|h| h.len() < 6));
+        }
+    }
+
+    #[test]
+    fn modes_need_a_matching_camera() {
+        assert!(StudentObs::new(ObsMode::Pixels, None).is_err());
+        let render = RenderConfig { width: 40, height: 24, ..RenderConfig::default() };
+        assert!(PixelCamera::new(render, camera().encoder().clone()).is_err());
+        let env = EnvConfig { student_obs: true, history: 4, ..EnvConfig::default() };
+        let both = StudentObs::new(ObsMode::Both, Some(camera())).unwrap();
+        assert_eq!(both.streams(&env), [32, 16]);
+        assert_eq!(both.window_dim(&env), 4 * 48);
+        assert_eq!(ActorInput::corners().obs_dim(&env), env.student_obs_dim());
+        let no_student = VecEnv::new(&EnvConfig::default(), 1, 1).unwrap();
+        assert!(Observer::new(&ActorInput::Student(both), &no_student).is_err());
+    }
+}
