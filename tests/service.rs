@@ -25,6 +25,8 @@ fn tiny_config(dir: &Path, total_steps: u64) -> PathBuf {
 fn train_with_two_actors_meets_the_budget_exactly_and_writes_mcap() {
     let dir = temp_dir("train");
     let cfg = tiny_config(&dir, 4096);
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("[plan]\n", "[plan]\neval_camera_every = 40\n");
+    std::fs::write(&cfg, text).unwrap();
     let run = dir.join("run");
     let mut c = Command::new(BIN)
         .args([
@@ -72,6 +74,10 @@ fn train_with_two_actors_meets_the_budget_exactly_and_writes_mcap() {
                 assert_eq!(v["parent_frame_id"], "world");
                 tf_frames.insert(v["child_frame_id"].as_str().unwrap().to_string());
             }
+            "/eval/camera" => {
+                assert_eq!(v["format"], "png");
+                assert!(v["data"].as_str().is_some_and(|d| d.len() > 100), "a base64 PNG");
+            }
             _ => {}
         }
         topics.insert(m.channel.topic.clone(), schema);
@@ -93,6 +99,8 @@ fn train_with_two_actors_meets_the_budget_exactly_and_writes_mcap() {
         ("perf/update_s", "bootfly.Scalar"),
         ("/eval/scene", "foxglove.SceneUpdate"),
         ("/eval/tf", "foxglove.FrameTransform"),
+        ("/eval/camera", "foxglove.CompressedImage"),
+        ("/eval/camera/corners", "foxglove.ImageAnnotations"),
     ];
     for (topic, schema) in want {
         let got = topics.get(topic).unwrap_or_else(|| panic!("no {topic} in {:?}", topics.keys()));

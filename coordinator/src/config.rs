@@ -32,6 +32,9 @@ pub struct PlanConfig {
     /// Trials of every evaluation whose flights go into the run log (Foxglove scene and
     /// transforms; 0: none).
     pub eval_flights: usize,
+    /// Log what the camera saw on those flights every this many control steps (PNG images with
+    /// the projected gate corners, `/eval/camera`; 0: no images — they cost ≈ 10 kB each).
+    pub eval_camera_every: usize,
 }
 
 impl Default for PlanConfig {
@@ -44,6 +47,7 @@ impl Default for PlanConfig {
             rl: None,
             history: 32,
             eval_flights: 2,
+            eval_camera_every: 0,
         }
     }
 }

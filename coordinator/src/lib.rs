@@ -8,7 +8,8 @@
 //!   (`GetStatus`, `WatchStatus`).
 //! - [`RunLog`]: one MCAP file per run (resolved config, `charts/…`/`losses/…`/`perf/…` metrics,
 //!   evaluation summaries, status snapshots, and evaluation flights as `foxglove.SceneUpdate` /
-//!   `foxglove.FrameTransform`), JSON messages with JSON schemas.
+//!   `foxglove.FrameTransform`, optionally with the camera's view as `foxglove.CompressedImage`
+//!   and the projected corners as `foxglove.ImageAnnotations`), JSON messages with JSON schemas.
 //! - [`run`](run::run): polls the learner's progress (budgets come from what the learner
 //!   accepted), evaluates the current policy every K samples and at the phase end with
 //!   `sim::evaluate`, and ends the run.
@@ -18,6 +19,7 @@
 //!
 //! Invariant: the coordinator never counts samples itself; every budget number is the learner's.
 
+mod camera_log;
 mod checkpoint;
 mod config;
 mod error;

@@ -30,6 +30,9 @@ use crate::config::RunConfig;
 use crate::error::CoordinatorError;
 use crate::eval::{eval_json, evaluate, phase_name};
 use crate::mcap_log::{CONFIG_SCHEMA, EVAL_SCHEMA, RunLog, SCALAR_SCHEMA, STATUS_SCHEMA, now_ns};
+use sim::RenderConfig;
+
+use crate::camera_log::{ANNOTATIONS_SCHEMA, CameraLog, IMAGE_SCHEMA};
 use crate::scene::{SCENE_SCHEMA, TF_SCHEMA, flight_transforms, flights_update, gates_update};
 use crate::service::CoordinatorService;
 
@@ -239,10 +242,12 @@ impl Driver<'_> {
         let (e, flights) = evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
         self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
         if !flights.is_empty() {
+            let env = &self.cfg.teacher.env;
+            let track = sim::Track::builtin(&env.track).map_err(|err| CoordinatorError::Config {
+                key: "teacher.env.track".into(),
+                reason: err.to_string(),
+            })?;
             if !self.gates_logged {
-                let track = sim::Track::builtin(&self.cfg.teacher.env.track).map_err(|err| {
-                    CoordinatorError::Config { key: "teacher.env.track".into(), reason: err.to_string() }
-                })?;
                 self.log.write_at("/eval/scene", SCENE_SCHEMA, &gates_update(&track, t0), t0)?;
                 self.gates_logged = true;
             }
@@ -251,6 +256,16 @@ impl Driver<'_> {
             for f in &flights {
                 for (t, tf) in flight_transforms(f, e.policy_version, t0) {
                     self.log.write_at("/eval/tf", TF_SCHEMA, &tf, t)?;
+                }
+            }
+            let every = self.cfg.plan.eval_camera_every;
+            if every > 0 {
+                let camera = CameraLog::new(env, &RenderConfig::default(), every)?;
+                for f in &flights {
+                    for c in camera.frames(f, &track, e.policy_version, t0)? {
+                        self.log.write_at("/eval/camera", IMAGE_SCHEMA, &c.image, c.t_ns)?;
+                        self.log.write_at("/eval/camera/corners", ANNOTATIONS_SCHEMA, &c.corners, c.t_ns)?;
+                    }
                 }
             }
         }
