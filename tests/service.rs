@@ -277,6 +277,53 @@ fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
     assert!(log.contains("run finished: 6144/6144 samples"), "{log}");
 }
 
+/// A pixel student across processes: the coordinator hands the encoder to the actors, which
+/// render their envs, encode the frames and stream embeddings (not images) for DAgger and the
+/// fine-tuning; the coordinator evaluates the student through the same encoder.
+#[test]
+fn a_pixel_plan_streams_embeddings_from_the_actors() {
+    let dir = temp_dir("pixel-plan");
+    let enc = dir.join("encoder.bin");
+    let pre = Command::new(BIN)
+        .args(["pretrain-encoder", "--frames", "32", "--heldout", "8", "--steps", "2", "--batch", "16"])
+        .args(["--out", enc.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(pre.status.success(), "{}", String::from_utf8_lossy(&pre.stderr));
+    #[derive(serde::Serialize)]
+    struct Student {
+        student: policy::ActorConfig,
+    }
+    let mut student = policy::ActorConfig::student_corners(32);
+    if let policy::NetConfig::Tcn { tcn, .. } = &mut student.net {
+        tcn.streams = vec![128];
+    }
+    let cfg = three_phase_config(&dir);
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[plan]\n", &format!("[plan]\nencoder = {:?}\n", enc.to_str().unwrap()))
+        + &toml::to_string(&Student { student }).unwrap();
+    std::fs::write(&cfg, text).unwrap();
+    let run = dir.join("run");
+    let args =
+        ["train", "--config", cfg.to_str().unwrap(), "--actors", "2", "--run-dir", run.to_str().unwrap()];
+    let mut c = Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let status = wait_exit(&mut c, Duration::from_secs(300), "bootfly train");
+    let out = c.wait_with_output().unwrap();
+    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let log = strip_ansi(&log_of(&run.join("coordinator.log")));
+    assert!(status.success(), "{text}\n{log}");
+    assert!(log.contains("run finished: 6144/6144 samples"), "{log}");
+    for phase in ["il", "rl"] {
+        assert!(log.contains(&format!("phase done phase=\"{phase}\"")), "{log}");
+    }
+    let device = policy::burn::tensor::Device::flex();
+    for f in ["learner/il/student.bin", "learner/rl/policy.bin"] {
+        let p = policy::Policy::from_bytes(&std::fs::read(run.join(f)).unwrap(), &device).unwrap();
+        assert_eq!(p.obs_dim(), 32 * 128, "{f}: H × embedding");
+    }
+}
+
 /// The log without terminal colour codes (`ESC [ … m`).
 fn strip_ansi(s: &str) -> String {
     let mut out = String::with_capacity(s.len());

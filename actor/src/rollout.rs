@@ -7,15 +7,17 @@
 //!   labelled with the teacher's mean action on the privileged state. The envs run on from batch
 //!   to batch and restart, freshly seeded, whenever a new student version (a new round) arrives,
 //!   as the in-process collector starts each round on fresh envs;
-//! - **rl**: `VecEnvSource` on the student's corner windows with the privileged state for the
+//! - **rl**: `VecEnvSource` on the student's windows with the privileged state for the
 //!   asymmetric critic.
 //!
-//! Student batches go out as single frames plus the (H−1)-frame context before step 0.
+//! A student's frames are gate corners, or — with an encoder in the assignment — the frozen
+//! encoder's embeddings of each env's rendered camera view (`learner::Observer`); either way
+//! batches go out as single frames plus the (H−1)-frame context before step 0, never images.
 
 use std::sync::Arc;
 
 use learner::imitation::Expert;
-use learner::{ActorInput, RolloutBatch, RolloutSource, VecEnvSource};
+use learner::{ActorInput, Observer, RolloutBatch, RolloutSource, StudentObs, VecEnvSource};
 use policy::Policy;
 use proto::v1::Assignment;
 use proto::{BatchData, BatchTag, CriticInput, EpisodeSummary, ObsMode, Phase};
@@ -37,10 +39,12 @@ pub struct Snapshot {
 /// The β-mixture's envs (phase IL).
 pub struct MixedEnvs {
     env: EnvConfig,
+    obs: StudentObs,
     track: Track,
     n: usize,
     seed: u64,
     venv: VecEnv,
+    observer: Observer,
     /// Who acts: one draw per env per step.
     pub rng: Rng,
     /// The student version the envs were started for.
@@ -53,15 +57,25 @@ pub struct MixedEnvs {
 }
 
 impl MixedEnvs {
-    pub fn new(env: EnvConfig, track: Track, n: usize, seed: u64) -> Result<Self, ActorError> {
+    pub fn new(
+        env: EnvConfig,
+        obs: StudentObs,
+        track: Track,
+        n: usize,
+        seed: u64,
+    ) -> Result<Self, ActorError> {
         let venv = VecEnv::with_track(&env, track.clone(), n, seed)
             .map_err(|e| ActorError::Assignment { key: "num_envs", reason: e.to_string() })?;
+        let mut observer = Observer::new(&ActorInput::Student(obs.clone()), &venv)?;
+        observer.begin(&venv)?;
         Ok(Self {
             env,
+            obs,
             track,
             n,
             seed,
             venv,
+            observer,
             rng: Rng::derive(seed, 0xda99),
             version: None,
             labels: vec![0.0; n * 4],
@@ -75,13 +89,13 @@ impl MixedEnvs {
     /// Fresh envs and mixing stream for a new round (seeded from the assignment and the version).
     fn restart(&mut self, version: u64) -> Result<(), ActorError> {
         let seed = Rng::derive(self.seed, version).next_u64();
-        *self =
-            Self { version: Some(version), ..Self::new(self.env.clone(), self.track.clone(), self.n, seed)? };
+        let fresh = Self::new(self.env.clone(), self.obs.clone(), self.track.clone(), self.n, seed)?;
+        *self = Self { version: Some(version), ..fresh };
         Ok(())
     }
 
     /// `t_len` steps of the mixture of `teacher` (probability `beta`) and `student`, into a
-    /// labelled corner-frame batch.
+    /// labelled frame batch.
     pub fn rollout(
         &mut self,
         teacher: &Expert,
@@ -90,21 +104,21 @@ impl MixedEnvs {
         t_len: usize,
         tag: BatchTag,
     ) -> Result<BatchData, ActorError> {
-        let (n, h, f) = (self.n, self.env.history, self.env.corner_dim());
-        let mut b = empty_batch(tag, t_len, n, ObsMode::CornerFrames, f, h, CriticInput::None);
-        let w = self.venv.student_obs();
+        let (n, h, f) = (self.n, self.env.history, self.observer.frame_dim());
+        let mut b = empty_batch(tag, t_len, n, frame_mode(&self.obs), f, h, CriticInput::None);
+        let w = self.observer.actor_obs(&self.venv);
         for e in 0..n {
             b.history_context.extend_from_slice(&w[e * h * f..(e * h + h - 1) * f]);
         }
         let mut labels = Vec::with_capacity(t_len * n * 4);
         for _ in 0..t_len {
             teacher.label(&self.venv, &mut self.labels);
-            b.obs.extend_from_slice(self.venv.corner_frames());
+            b.obs.extend_from_slice(self.observer.frames(&self.venv));
             for a in self.acted.iter_mut() {
                 *a = self.rng.bernoulli(beta);
             }
             if self.acted.iter().any(|t| !t) {
-                student.mean_actions(self.venv.student_obs(), n, &mut self.student)?;
+                student.mean_actions(self.observer.actor_obs(&self.venv), n, &mut self.student)?;
             }
             for (e, &t) in self.acted.iter().enumerate() {
                 let src = if t { &self.labels } else { &self.student };
@@ -113,6 +127,7 @@ impl MixedEnvs {
             b.actions.extend_from_slice(&self.actions);
             labels.extend_from_slice(&self.labels);
             self.venv.step(&self.actions);
+            self.observer.advance(&self.venv)?;
             b.rewards.extend_from_slice(self.venv.rewards());
             b.terminated.extend_from_slice(self.venv.terminated());
             b.truncated.extend_from_slice(self.venv.truncated());
@@ -149,6 +164,8 @@ pub struct Worker {
     pub env_seeds: Vec<u64>,
     t_len: usize,
     history: usize,
+    /// Corner or embedding frames (student phases).
+    frames: ObsMode,
     seq: u64,
 }
 
@@ -157,13 +174,24 @@ impl Worker {
         let bad = |key, reason: String| ActorError::Assignment { key, reason };
         let phase = Phase::from_wire("phase", a.phase).map_err(|e| bad("phase", e.to_string()))?;
         let obs = ObsMode::from_wire("obs_mode", a.obs_mode).map_err(|e| bad("obs_mode", e.to_string()))?;
-        let want = if phase == Phase::Teacher { ObsMode::State } else { ObsMode::CornerFrames };
         if phase == Phase::Eval {
             return Err(bad("phase", "evaluation is the coordinator's".into()));
         }
-        if obs != want {
-            return Err(bad("obs_mode", format!("phase {phase:?} rolls out in {want:?}")));
-        }
+        let student = match (phase, obs) {
+            (Phase::Teacher, ObsMode::State) => None,
+            (Phase::Il | Phase::Rl, ObsMode::CornerFrames) => Some(StudentObs::corners()),
+            (Phase::Il | Phase::Rl, ObsMode::EmbeddingFrames) => {
+                if a.encoder.is_empty() {
+                    return Err(bad("encoder", "embedding frames need the encoder artifact".into()));
+                }
+                let device = policy::burn::tensor::Device::flex();
+                Some(
+                    StudentObs::pixels_from_artifact(&a.encoder, &device)
+                        .map_err(|e| bad("encoder", e.to_string()))?,
+                )
+            }
+            _ => return Err(bad("obs_mode", format!("phase {phase:?} does not roll out in {obs:?}"))),
+        };
         let mut env: EnvConfig = if a.env_config.is_empty() {
             EnvConfig::default()
         } else {
@@ -182,13 +210,14 @@ impl Worker {
         }
         let track = Track::builtin(&env.track).map_err(|e| bad("track", e.to_string()))?;
         let (n, t_len) = (a.num_envs as usize, a.rollout_steps as usize);
-        let envs = if phase == Phase::Il {
-            Envs::Mixed(Box::new(MixedEnvs::new(env, track, n, a.seed)?))
-        } else {
-            let venv =
-                VecEnv::with_track(&env, track, n, a.seed).map_err(|e| bad("num_envs", e.to_string()))?;
-            let input = if phase == Phase::Teacher { ActorInput::Teacher } else { ActorInput::corners() };
-            Envs::Source(Box::new(VecEnvSource::new(venv, t_len, input, a.seed ^ 0xac70)?))
+        let envs = match (phase, &student) {
+            (Phase::Il, Some(s)) => Envs::Mixed(Box::new(MixedEnvs::new(env, s.clone(), track, n, a.seed)?)),
+            _ => {
+                let venv =
+                    VecEnv::with_track(&env, track, n, a.seed).map_err(|e| bad("num_envs", e.to_string()))?;
+                let input = student.map_or(ActorInput::Teacher, ActorInput::Student);
+                Envs::Source(Box::new(VecEnvSource::new(venv, t_len, input, a.seed ^ 0xac70)?))
+            }
         };
         Ok(Self {
             envs,
@@ -199,6 +228,7 @@ impl Worker {
             env_seeds: a.env_seeds.clone(),
             t_len,
             history,
+            frames: obs,
             seq: 0,
         })
     }
@@ -233,11 +263,16 @@ impl Worker {
                 Ok(if self.phase == Phase::Teacher {
                     to_batch_data(&self.batch, tag)
                 } else {
-                    to_frame_batch(&self.batch, tag, self.history)
+                    to_frame_batch(&self.batch, tag, self.history, self.frames)
                 })
             }
         }
     }
+}
+
+/// The wire's name for a student's frames.
+fn frame_mode(obs: &StudentObs) -> ObsMode {
+    if obs.mode().uses_pixels() { ObsMode::EmbeddingFrames } else { ObsMode::CornerFrames }
 }
 
 fn empty_batch(
@@ -309,7 +344,7 @@ pub fn to_batch_data(b: &RolloutBatch, tag: BatchTag) -> BatchData {
 /// A student rollout (H-frame windows) as single frames plus each env's (H−1)-frame context
 /// before step 0, with the privileged state for the critic. The learner's
 /// `BatchData::windows` rebuilds exactly the windows the policy saw.
-pub fn to_frame_batch(b: &RolloutBatch, tag: BatchTag, history: usize) -> BatchData {
+pub fn to_frame_batch(b: &RolloutBatch, tag: BatchTag, history: usize, frames: ObsMode) -> BatchData {
     let h = history.max(1);
     let f = b.actor_obs_dim / h;
     let n = b.n_envs;
@@ -334,15 +369,7 @@ pub fn to_frame_batch(b: &RolloutBatch, tag: BatchTag, history: usize) -> BatchD
         final_critic_obs: b.final_critic_obs.clone(),
         last_critic_obs: b.last_critic_obs.clone(),
         episodes: summaries(b),
-        ..empty_batch(
-            tag,
-            b.t_len,
-            n,
-            ObsMode::CornerFrames,
-            f,
-            h,
-            CriticInput::Privileged { dim: TEACHER_OBS_DIM },
-        )
+        ..empty_batch(tag, b.t_len, n, frames, f, h, CriticInput::Privileged { dim: TEACHER_OBS_DIM })
     }
 }
 
@@ -386,7 +413,7 @@ mod tests {
         let (n, t) = (3, 50);
         let student = small_student(h);
         let teacher = Expert::Scripted(sim::ScriptedPilot::default());
-        let mut m = MixedEnvs::new(env.clone(), track.clone(), n, 9).unwrap();
+        let mut m = MixedEnvs::new(env.clone(), StudentObs::corners(), track.clone(), n, 9).unwrap();
         m.rng = Rng::new(4);
         let b = m.rollout(&teacher, &student, 0.5, t, tag()).unwrap();
         let spec = CollectSpec {

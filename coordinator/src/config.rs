@@ -35,6 +35,9 @@ pub struct PlanConfig {
     /// Log what the camera saw on those flights every this many control steps (PNG images with
     /// the projected gate corners, `/eval/camera`; 0: no images — they cost ≈ 10 kB each).
     pub eval_camera_every: usize,
+    /// A pixel student: the frozen encoder artifact (`bootfly pretrain-encoder`) whose embeddings
+    /// the student's TCN reads (`[student]` streams = [embed]). Unset: corner frames.
+    pub encoder: Option<PathBuf>,
 }
 
 impl Default for PlanConfig {
@@ -48,6 +51,7 @@ impl Default for PlanConfig {
             history: 32,
             eval_flights: 2,
             eval_camera_every: 0,
+            encoder: None,
         }
     }
 }
@@ -133,6 +137,7 @@ impl RunConfig {
             il: self.plan.il.map(|m| ImitationConfig { method: m, ..self.il.clone() }),
             il_rollout_steps: self.service.il_rollout_steps,
             rl: self.plan.rl.map(|m| (m, self.rl.clone())),
+            encoder: self.plan.encoder.clone(),
         }
     }
 

@@ -1,6 +1,6 @@
 //! Evaluating the learner's current policy with the run's protocol (`sim::evaluate` through the
 //! learner crate), whatever the phase: the teacher on the privileged state with `teacher.eval`,
-//! a student on its corner history with `rl.eval` (the protocol of Algorithm 1's r_init and
+//! a student on its corner (or embedding) history with `rl.eval` (the protocol of Algorithm 1's r_init and
 //! r_rollout) when the plan fine-tunes, else `il.eval`.
 
 use learner::ActorInput;
@@ -50,7 +50,7 @@ pub async fn evaluate(
             env.student_obs = true;
             env.history = snap.history_len as usize;
             let protocol = if cfg.plan.rl.is_some() { &cfg.rl.eval } else { &cfg.il.eval };
-            (ActorInput::corners(), *protocol)
+            (ActorInput::Student(cfg.service_plan().student_obs()?), *protocol)
         } else {
             env.student_obs = false;
             (ActorInput::Teacher, cfg.teacher.eval)

@@ -25,6 +25,8 @@ pub struct CoordinatorService {
     cfg: Arc<RunConfig>,
     learner_addr: Arc<str>,
     env_toml: Arc<str>,
+    /// The pixel student's encoder artifact, handed to actors of student phases (empty: corners).
+    encoder: Arc<[u8]>,
     pub registry: Arc<Mutex<Registry>>,
     /// The latest status snapshot (without the live actor list, added per request).
     pub status: Arc<watch::Sender<RunStatus>>,
@@ -38,10 +40,14 @@ impl CoordinatorService {
         let first = crate::config::first_phase(&cfg);
         let lease = Duration::from_millis(u64::from(cfg.service.lease_ms));
         let env_toml = toml::to_string(&cfg.teacher.env).unwrap_or_default();
+        // `RunConfig::validate` read it already; an artifact gone since reaches actors empty and
+        // they refuse the assignment, naming the field.
+        let encoder = cfg.plan.encoder.as_ref().and_then(|p| std::fs::read(p).ok()).unwrap_or_default();
         Self {
             cfg: Arc::new(cfg),
             learner_addr: learner_addr.into(),
             env_toml: env_toml.into(),
+            encoder: encoder.into(),
             registry: Arc::new(Mutex::new(Registry::new(lease))),
             status: Arc::new(watch::channel(initial).0),
             finished: Arc::new(AtomicBool::new(false)),
@@ -81,19 +87,13 @@ impl CoordinatorService {
             .wrapping_mul(1_000_003)
             .wrapping_add(actor_id.wrapping_mul(0x9E37_79B9_7F4A_7C15))
             .wrapping_add(rank.wrapping_mul(0xD1B5_4A32_D192_ED03));
+        let frames =
+            if self.cfg.plan.encoder.is_some() { ObsMode::EmbeddingFrames } else { ObsMode::CornerFrames };
         let (obs_mode, history_len, critic, steps) = match phase {
-            Phase::Il => (
-                ObsMode::CornerFrames,
-                self.cfg.plan.history,
-                CriticInput::None,
-                self.cfg.service.il_rollout_steps,
-            ),
-            Phase::Rl => (
-                ObsMode::CornerFrames,
-                self.cfg.plan.history,
-                CriticInput::Privileged,
-                self.cfg.rl.rollout_steps,
-            ),
+            Phase::Il => {
+                (frames, self.cfg.plan.history, CriticInput::None, self.cfg.service.il_rollout_steps)
+            }
+            Phase::Rl => (frames, self.cfg.plan.history, CriticInput::Privileged, self.cfg.rl.rollout_steps),
             _ => (ObsMode::State, 0, CriticInput::Obs, t.rollout_steps),
         };
         Assignment {
@@ -112,6 +112,7 @@ impl CoordinatorService {
             // β changes per DAgger round: actors take it from the policy snapshot.
             teacher_execute_prob: 0.0,
             env_config: self.env_toml.to_string(),
+            encoder: if obs_mode == ObsMode::EmbeddingFrames { self.encoder.to_vec() } else { Vec::new() },
         }
     }
 

@@ -122,6 +122,18 @@ impl StudentObs {
         }
     }
 
+    /// A pixel student looking through the default scene at the resolution of the frozen encoder
+    /// in `artifact` (`policy::FrozenEncoder` bytes) — what a remote actor is handed.
+    pub fn pixels_from_artifact(
+        artifact: &[u8],
+        device: &policy::burn::tensor::Device,
+    ) -> Result<Self, LearnerError> {
+        let encoder = policy::FrozenEncoder::from_bytes(artifact, device)?;
+        let (width, height) = encoder.resolution();
+        let render = RenderConfig { width: width as u32, height: height as u32, ..RenderConfig::default() };
+        Self::new(ObsMode::Pixels, Some(PixelCamera::new(render, Arc::new(encoder))?))
+    }
+
     pub fn mode(&self) -> ObsMode {
         self.mode
     }

@@ -28,13 +28,12 @@ pub fn round_version(base: u64, round: usize) -> u64 {
 /// The IL snapshot: the student (who acts with probability 1 − β), the teacher and β.
 pub fn il_snapshot(
     version: u64,
-    (frame_dim, history): (usize, usize),
+    (obs_mode, frame_dim, history): (ObsMode, usize, usize),
     student: Vec<u8>,
     teacher: Vec<u8>,
     beta: f64,
 ) -> PolicySnapshot {
-    let mut s =
-        PolicyHub::snapshot(version, Phase::Il, ObsMode::CornerFrames, (frame_dim, history, 4), student);
+    let mut s = PolicyHub::snapshot(version, Phase::Il, obs_mode, (frame_dim, history, 4), student);
     s.teacher_weights = teacher;
     s.teacher_execute_prob = beta;
     s
@@ -52,6 +51,8 @@ pub struct GrpcRounds {
     /// T of the actors' batches.
     pub rollout_steps: usize,
     pub history: usize,
+    /// Corner or embedding frames, `frame_dim` floats each.
+    pub obs_mode: ObsMode,
     pub frame_dim: usize,
     pub teacher_bytes: Vec<u8>,
     pub queue: usize,
@@ -61,7 +62,7 @@ impl GrpcRounds {
     pub fn shape(&self) -> BatchShape {
         BatchShape {
             phase: Phase::Il,
-            obs_mode: ObsMode::CornerFrames,
+            obs_mode: self.obs_mode,
             obs_dim: self.frame_dim,
             critic_input: CriticInput::None,
             action_dim: 4,
@@ -82,8 +83,13 @@ impl RoundSource for GrpcRounds {
         // The actors draw who acts from their own streams; the learner's mixing stream is unused.
         let v = round_version(self.base_version, round);
         let bytes = student.policy()?.to_bytes()?;
-        let snap =
-            il_snapshot(v, (self.frame_dim, self.history), bytes, self.teacher_bytes.clone(), spec.beta);
+        let snap = il_snapshot(
+            v,
+            (self.obs_mode, self.frame_dim, self.history),
+            bytes,
+            self.teacher_bytes.clone(),
+            spec.beta,
+        );
         let budget = (spec.num_envs * spec.steps_per_env) as u64;
         let before: u64 = self.cfg.steps_per_env()[..round].iter().map(|&s| (s * spec.num_envs) as u64).sum();
         let (tx, mut rx) = mpsc::channel(self.queue.max(1));
@@ -95,7 +101,7 @@ impl RoundSource for GrpcRounds {
             p.policy_version = v;
             p.accepted_samples = before;
         });
-        let mut asm = RoundAssembler::new(self.frame_dim, 4, ObsMode::CornerFrames.fill());
+        let mut asm = RoundAssembler::new(self.frame_dim, 4, self.obs_mode.fill());
         while (asm.len() as u64) < budget {
             match rx.blocking_recv() {
                 Some(Piece::Labelled(p)) => asm.add(&p),

@@ -57,6 +57,9 @@ pub struct ServicePlan {
     /// T of the actors' imitation batches.
     pub il_rollout_steps: usize,
     pub rl: Option<(RlMethod, FinetuneConfig)>,
+    /// A pixel student's frozen encoder artifact (`plan.encoder`); `None`: corner frames. Actors
+    /// are handed its bytes with their assignment and render the default scene at its resolution.
+    pub encoder: Option<PathBuf>,
 }
 
 impl ServicePlan {
@@ -69,6 +72,20 @@ impl ServicePlan {
     /// The student's environment (corner frames, H).
     pub fn student_env(&self) -> EnvConfig {
         EnvConfig { student_obs: true, history: self.history, ..self.teacher.env.clone() }
+    }
+
+    /// What the student sees: corner frames, or embeddings of the frozen encoder `encoder`.
+    pub fn student_obs(&self) -> Result<StudentObs, LearnerError> {
+        let Some(p) = &self.encoder else { return Ok(StudentObs::corners()) };
+        let bad = |reason: String| LearnerError::Config { key: "plan.encoder", reason };
+        let bytes = fs::read(p).map_err(|e| bad(format!("cannot read {}: {e}", p.display())))?;
+        StudentObs::pixels_from_artifact(&bytes, &Device::flex())
+            .map_err(|e| bad(format!("{}: {e}", p.display())))
+    }
+
+    /// The student frames' mode on the wire.
+    pub fn frame_mode(&self) -> ObsMode {
+        if self.encoder.is_some() { ObsMode::EmbeddingFrames } else { ObsMode::CornerFrames }
     }
 
     /// The IL budget in samples: every round collects `num_envs × steps` (rounded up as the
@@ -109,15 +126,18 @@ impl ServicePlan {
             super::validate_for_service(&self.teacher)?;
         }
         let env = self.student_env();
-        if (self.il.is_some() || self.rl.is_some()) && self.student.obs_dim() != env.student_obs_dim() {
-            return bad(
-                "student",
-                format!(
-                    "the student takes {} inputs; plan.history × corner frame is {}",
-                    self.student.obs_dim(),
-                    env.student_obs_dim()
-                ),
-            );
+        if self.il.is_some() || self.rl.is_some() {
+            let want = self.student_obs()?.window_dim(&env);
+            if self.student.obs_dim() != want {
+                return bad(
+                    "student",
+                    format!(
+                        "the student takes {} inputs; plan.history × {:?} frame is {want}",
+                        self.student.obs_dim(),
+                        self.frame_mode()
+                    ),
+                );
+            }
         }
         if let Some(il) = &self.il {
             il.validate()?;
@@ -249,7 +269,8 @@ fn il_phase(
     let il = plan.il.as_ref().expect("the imitation phase runs only when the plan has one");
     let dir = dir.join("il");
     let env = plan.student_env();
-    let frame = env.corner_dim();
+    let obs = plan.student_obs()?;
+    let (mode, frame) = (plan.frame_mode(), obs.frame_dim(&env));
     let final_version = round_version(base_version, il.rounds);
     let teacher_bytes = teacher.to_bytes()?;
     let done = dir.join("student.bin");
@@ -274,12 +295,11 @@ fn il_phase(
             base_version,
             rollout_steps: plan.il_rollout_steps,
             history: plan.history,
+            obs_mode: mode,
             frame_dim: frame,
             teacher_bytes: teacher_bytes.clone(),
             queue: svc.queue_batches,
         };
-        // Remote actors send corner frames (pixel students are in-process only so far).
-        let obs = StudentObs::corners();
         let setup = IlSetup {
             cfg: il,
             student: &plan.student,
@@ -298,7 +318,13 @@ fn il_phase(
     };
     // The final student, for the coordinator's phase-end evaluation (and r_init).
     w.version.set(final_version);
-    w.hub.publish(il_snapshot(final_version, (frame, plan.history), policy.to_bytes()?, teacher_bytes, 1.0));
+    w.hub.publish(il_snapshot(
+        final_version,
+        (mode, frame, plan.history),
+        policy.to_bytes()?,
+        teacher_bytes,
+        1.0,
+    ));
     finish(w, v1::Phase::Il, steps, final_version);
     Ok((policy, final_version))
 }
@@ -350,10 +376,12 @@ fn drive(
         }
         enter(w, plan, v1::Phase::Rl, 0);
         let env = plan.student_env();
+        let obs = plan.student_obs()?;
         let ph = RlPhase {
             method: *method,
             cfg: rl,
             env: &env,
+            obs: &obs,
             student: &plan.student,
             init: student.as_ref(),
             seed: plan.teacher.seed,

@@ -51,8 +51,10 @@ struct RlState {
 pub struct RlPhase<'a> {
     pub method: RlMethod,
     pub cfg: &'a FinetuneConfig,
-    /// The student's env (corner frames, history H).
+    /// The student's env (history H).
     pub env: &'a EnvConfig,
+    /// Corner or embedding frames.
+    pub obs: &'a StudentObs,
     pub student: &'a ActorConfig,
     /// The IL student (`None` for `scratch`).
     pub init: Option<&'a Policy>,
@@ -108,7 +110,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
             cfg,
             method: ph.method,
             env: ph.env,
-            obs: &StudentObs::corners(),
+            obs: ph.obs,
             track: &track,
             init: ph.init,
             student: ph.student,
@@ -122,10 +124,11 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
     };
     let published = |l: &PpoLearner, st: &RlState| ph.base_version + l.version() + u64::from(st.warmed);
     let h = ph.env.history;
-    let frame = ph.env.corner_dim();
+    let frame = ph.obs.frame_dim(ph.env);
+    let mode = if ph.obs.mode().uses_pixels() { ObsMode::EmbeddingFrames } else { ObsMode::CornerFrames };
     let shape = BatchShape {
         phase: Phase::Rl,
-        obs_mode: ObsMode::CornerFrames,
+        obs_mode: mode,
         obs_dim: frame,
         critic_input: CriticInput::Privileged { dim: TEACHER_OBS_DIM },
         action_dim: 4,
@@ -139,8 +142,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
         critic_obs_dim: TEACHER_OBS_DIM,
         action_dim: 4,
     };
-    let mut source =
-        GrpcSource::new(spec, (Phase::Rl, ObsMode::CornerFrames, h), rx, w.version.clone(), w.hub.clone());
+    let mut source = GrpcSource::new(spec, (Phase::Rl, mode, h), rx, w.version.clone(), w.hub.clone());
     w.sink.switch(
         shape,
         Ledger::new(cfg.total_steps, st.accepted, cfg.num_envs, cfg.rollout_steps),
