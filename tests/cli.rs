@@ -83,3 +83,44 @@ fn shipped_run_configs_load() {
         assert_eq!(cfg.phases().len(), phases, "{name}");
     }
 }
+
+/// `bootfly train teacher` trains Phase I in-process into a run directory and refuses a
+/// malformed teacher config with exit code 64 naming the key.
+#[test]
+fn train_teacher_writes_a_run_directory() {
+    let dir = std::env::temp_dir().join(format!("bootfly-cli-teacher-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cfg = learner::TeacherConfig::default();
+    (cfg.num_envs, cfg.rollout_steps, cfg.eval_every, cfg.checkpoint_every) = (8, 16, 0, 1);
+    (cfg.ppo.epochs, cfg.ppo.minibatches) = (1, 2);
+    cfg.eval = sim::EvalConfig { trials: 2, max_steps: 40, ..sim::EvalConfig::default() };
+    let path = dir.join("teacher.toml");
+    std::fs::write(&path, toml::to_string_pretty(&cfg).unwrap()).unwrap();
+    let run = dir.join("run");
+    let (c, o) = (path.to_str().unwrap(), run.to_str().unwrap());
+    let args = ["train", "teacher", "--track", "kidney", "--config", c, "--steps", "256", "--out", o];
+    let out = bootfly(&args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("final eval: SR"), "{stdout}");
+    for f in ["config.toml", "metrics.jsonl", "policy.bin", "eval.json", "checkpoint"] {
+        assert!(run.join(f).exists(), "{f} missing");
+    }
+    let saved: learner::TeacherConfig =
+        toml::from_str(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!((saved.env.track.as_str(), saved.total_steps), ("kidney", 256));
+
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, std::fs::read_to_string(&path).unwrap().replace("[ppo]\n", "[ppo]\nepoks = 3\n"))
+        .unwrap();
+    let out = bootfly(&["train", "teacher", "--config", bad.to_str().unwrap(), "--out", o]);
+    assert_eq!(out.status.code(), Some(64));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("`teacher.ppo.epoks`"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // `bootfly train` without the subcommand still needs its run config.
+    assert_eq!(bootfly(&["train"]).status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -12,6 +12,7 @@ mod service_setup;
 pub mod status;
 pub mod sweep;
 pub mod train;
+mod train_teacher;
 
 use crate::cli::{Cli, Command};
 

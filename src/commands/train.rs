@@ -8,16 +8,20 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, bail};
-use clap::Args;
+use clap::{Args, Subcommand};
 use proto::v1::GetStatusRequest;
 use proto::v1::status_service_client::StatusServiceClient;
 
 use super::service_setup::{client_config, load_run_config};
 
 #[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct TrainArgs {
-    #[arg(long)]
-    pub config: PathBuf,
+    #[command(subcommand)]
+    pub target: Option<TrainTarget>,
+    /// run config TOML (`[plan]`, `[service]`, `[learner]`, `[teacher]`, …)
+    #[arg(long, required = true)]
+    pub config: Option<PathBuf>,
     /// actor processes
     #[arg(long, default_value_t = 2)]
     pub actors: usize,
@@ -27,6 +31,12 @@ pub struct TrainArgs {
     /// seconds between progress lines
     #[arg(long, default_value_t = 2.0)]
     pub progress_every: f64,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum TrainTarget {
+    /// Phase I only, in this process: PPO on the privileged state for one track.
+    Teacher(super::train_teacher::TeacherArgs),
 }
 
 /// Children are killed when this drops (an error or Ctrl-C must not leave actors behind).
@@ -69,15 +79,19 @@ fn wait_addr(path: &Path, child: &mut Child, what: &str, within: Duration) -> an
 }
 
 pub fn run(a: TrainArgs) -> anyhow::Result<()> {
-    let cfg = load_run_config(&a.config)?;
+    if let Some(TrainTarget::Teacher(t)) = a.target {
+        return super::train_teacher::run(t);
+    }
+    let config_path = a.config.clone().expect("clap requires --config without a subcommand");
+    let cfg = load_run_config(&config_path)?;
     if a.actors == 0 {
         return Err(crate::config_error::ConfigError::new("actors", "need at least one actor").into());
     }
     let stamp = SystemTime::now().duration_since(UNIX_EPOCH)?.as_secs();
     let dir = a.run_dir.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{}-{stamp}", cfg.plan.name)));
     std::fs::create_dir_all(&dir)?;
-    std::fs::copy(&a.config, dir.join("run.toml"))?;
-    let config = a.config.to_str().context("config path is not UTF-8")?;
+    std::fs::copy(&config_path, dir.join("run.toml"))?;
+    let config = config_path.to_str().context("config path is not UTF-8")?;
     let d = |p: &str| dir.join(p).to_string_lossy().into_owned();
     let started = Instant::now();
     let mut kids = Children(Vec::new());

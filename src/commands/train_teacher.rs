@@ -1,0 +1,97 @@
+//! `bootfly train teacher`: Phase I in this process — PPO on the privileged state on one track
+//! (`learner::teacher::train`, rayon over the envs), into a run directory with `config.toml`,
+//! `metrics.jsonl`, `checkpoint/` (resumable), `policy.bin` and the final `eval.json`.
+
+use std::path::PathBuf;
+
+use clap::Args;
+use learner::LearnerError;
+use learner::teacher::{IterationReport, TeacherConfig, TrainOptions, train};
+use policy::burn::tensor::Device;
+
+use crate::config_error::ConfigError;
+
+use super::env_setup::parse_toml;
+
+#[derive(Args, Debug)]
+pub struct TeacherArgs {
+    /// builtin track (splits, figure8, kidney)
+    #[arg(long)]
+    pub track: Option<String>,
+    /// teacher config TOML (learner::TeacherConfig); the flags override it
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// env steps
+    #[arg(long)]
+    pub steps: Option<u64>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// run directory [default: runs/teacher-<track>]
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// continue from <out>/checkpoint
+    #[arg(long)]
+    pub resume: bool,
+    /// print every this many iterations (0: only the end)
+    #[arg(long, default_value_t = 10)]
+    pub print_every: u64,
+}
+
+pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
+    let mut cfg = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| ConfigError::new("config", format!("cannot read {}: {e}", p.display())))?;
+            parse_toml::<TeacherConfig>(&text, "teacher")?
+        }
+        None => TeacherConfig::default(),
+    };
+    if let Some(t) = &a.track {
+        cfg.env.track = t.clone();
+    }
+    cfg.total_steps = a.steps.unwrap_or(cfg.total_steps);
+    cfg.seed = a.seed.unwrap_or(cfg.seed);
+    cfg.validate().map_err(|e| match e {
+        LearnerError::Config { key, reason } => anyhow::Error::new(ConfigError::new(key, reason)),
+        other => other.into(),
+    })?;
+    let out = a.out.unwrap_or_else(|| PathBuf::from(format!("runs/teacher-{}", cfg.env.track)));
+    let ckpt = out.join("checkpoint");
+    let resume = a.resume.then_some(ckpt.as_path());
+    println!(
+        "training a teacher on {} for {} env steps into {}",
+        cfg.env.track,
+        cfg.total_steps,
+        out.display()
+    );
+    let every = a.print_every;
+    let mut print = |r: &IterationReport| {
+        let e = &r.episodes;
+        let show = every > 0 && r.iteration.is_multiple_of(every) || r.eval.is_some();
+        if show {
+            let mut line = format!(
+                "it {:5} steps {:10} sps {:6.0} | return {:8.2} gates {:5.2} laps {:4.2} crash {:.2}",
+                r.iteration, r.env_steps, r.sps, e.mean_return, e.mean_gates, e.mean_laps, e.crash_rate
+            );
+            if let Some(ev) = &r.eval {
+                line += &format!(" || eval {}", ev.summary());
+            }
+            println!("{line}");
+        }
+    };
+    let outcome = train(
+        &cfg,
+        TrainOptions { out_dir: Some(&out), resume, device: Device::flex(), on_iteration: Some(&mut print) },
+    )?;
+    println!(
+        "done: {} iterations, {} env steps, {:.0} s; wrote {}",
+        outcome.iterations,
+        outcome.env_steps,
+        outcome.wall_s,
+        out.join("policy.bin").display()
+    );
+    if let Some(ev) = outcome.final_eval {
+        println!("final eval: {}", ev.summary());
+    }
+    Ok(())
+}
