@@ -47,6 +47,11 @@ pub struct ImitationConfig {
     pub lr_start: f64,
     pub lr_end: f64,
     pub lr_decay_fraction: f64,
+    /// Restart the decay in every DAgger round (over that round's share of the steps) instead of
+    /// once over the whole phase. With one global decay the last rounds — the most on-policy
+    /// data, and most of the gradient steps, since steps follow the aggregate's size — train at
+    /// `lr_end` only (10 rounds, fraction 0.5: rounds 7–10 at 1e-5).
+    pub lr_per_round: bool,
     /// Global gradient-norm clip (≤ 0: off).
     pub max_grad_norm: f32,
     /// Row shards per minibatch gradient (threads).
@@ -74,6 +79,7 @@ impl Default for ImitationConfig {
             lr_start: 1e-3,
             lr_end: 1e-5,
             lr_decay_fraction: 0.5,
+            lr_per_round: false,
             max_grad_norm: 10.0,
             threads: 2,
             norm_samples: 50_000,
@@ -163,6 +169,19 @@ impl ImitationConfig {
         (self.total_grad_steps() as u128 * upto / total.max(1)) as u64
     }
 
+    /// The learning rate of gradient step `step` (counted over the phase), which round `round`
+    /// takes (see [`lr_per_round`](Self::lr_per_round)).
+    pub fn lr_at(&self, round: usize, step: u64) -> f64 {
+        if !self.lr_per_round {
+            return self.lr_schedule().at(step);
+        }
+        let begin = if round == 0 { 0 } else { self.grad_steps_through(round - 1) };
+        let len = self.grad_steps_through(round).saturating_sub(begin);
+        let decay_steps = (self.lr_decay_fraction * len as f64).round() as u64;
+        LinearThenConstant { start: self.lr_start, end: self.lr_end, decay_steps }
+            .at(step.saturating_sub(begin))
+    }
+
     pub fn lr_schedule(&self) -> LinearThenConstant {
         LinearThenConstant {
             start: self.lr_start,
@@ -196,6 +215,15 @@ mod tests {
         assert_eq!(c.beta_at(2), 0.25);
         assert_eq!(ImitationConfig { method: IlMethod::Bc, ..c.clone() }.beta_at(2), 1.0);
         assert!(ImitationConfig { rounds: 0, ..c.clone() }.validate().is_err());
+        // One decay over the phase, or one per round restarting at each round's first step.
+        let (r1, r2) = (c.grad_steps_through(0), c.grad_steps_through(1));
+        assert_eq!(c.lr_at(1, r1), c.lr_schedule().at(r1));
+        let per = ImitationConfig { lr_per_round: true, ..c.clone() };
+        assert_eq!(per.lr_at(0, 0), c.lr_start);
+        assert_eq!(per.lr_at(1, r1), c.lr_start);
+        let mid = r1 + (r2 - r1) / 4;
+        assert!(per.lr_at(1, mid) < c.lr_start && per.lr_at(1, mid) > c.lr_end);
+        assert_eq!(per.lr_at(1, r2 - 1), c.lr_end, "decayed by the round's middle");
         assert!(c.validate().is_ok());
     }
 }

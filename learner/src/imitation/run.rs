@@ -170,7 +170,6 @@ pub fn run_imitation_with(
         }
     };
     let mut shuffle = Rng::from_state(st.shuffle_rng);
-    let lr = cfg.lr_schedule();
     let plan = cfg.steps_per_env();
     let started = Instant::now();
     let wall0 = st.wall_s;
@@ -229,7 +228,7 @@ pub fn run_imitation_with(
             pos += b;
             data.gather_windows(&idx, s.env.history, &mut windows);
             data.gather_labels(&idx, &mut labels);
-            let rate = lr.at(st.grad_steps);
+            let rate = cfg.lr_at(r, st.grad_steps);
             let loss = trainer.step(&windows, &labels, b, rate)?;
             st.grad_steps += 1;
             loss_sum += loss as f64;
