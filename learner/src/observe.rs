@@ -266,22 +266,16 @@ impl Observer {
 
     /// Every env just started an episode (a new vec-env, or after a reset of all of them).
     pub fn begin(&mut self, venv: &VecEnv) -> Result<(), LearnerError> {
-        self.refresh(venv, None)
+        self.refresh(venv, true)
     }
 
     /// After `venv.step`: envs that ended an episode (and were reset) restart their window.
     pub fn advance(&mut self, venv: &VecEnv) -> Result<(), LearnerError> {
-        if self.pixels.is_none() {
-            return Ok(());
-        }
-        // Copies of the flags: `refresh` borrows `self` mutably.
-        let restarted: Vec<bool> =
-            venv.terminated().iter().zip(venv.truncated()).map(|(t, u)| *t || *u).collect();
-        self.refresh(venv, Some(&restarted))
+        self.refresh(venv, false)
     }
 
-    /// `restarted = None`: all envs start fresh.
-    fn refresh(&mut self, venv: &VecEnv, restarted: Option<&[bool]>) -> Result<(), LearnerError> {
+    /// `all_fresh`: every env starts a window; otherwise those `venv` reports as just ended.
+    fn refresh(&mut self, venv: &VecEnv, all_fresh: bool) -> Result<(), LearnerError> {
         let Some(px) = self.pixels.as_deref_mut() else { return Ok(()) };
         let (f, h, pad) = (self.frame_dim, self.history, self.pad);
         render_batch(&px.renderer, venv.envs(), &mut px.scratch, &mut px.rgb);
@@ -298,7 +292,7 @@ impl Observer {
         for (i, (window, frame)) in
             px.windows.chunks_exact_mut(h * f).zip(px.frames.chunks_exact(f)).enumerate()
         {
-            if restarted.is_none_or(|r| r[i]) {
+            if all_fresh || venv.terminated()[i] || venv.truncated()[i] {
                 window.fill(pad);
             } else {
                 window.copy_within(f.., 0);
