@@ -2,14 +2,24 @@
 
 use std::path::Path;
 
+use learner::LearnerError;
 use sim::{AeroCoeffs, AeroModel, EnvConfig, Track, VehicleParams};
 
 use crate::cli::{EnvArgs, SimMode};
 use crate::config_error::ConfigError;
 
-fn read(path: &Path, key: &str) -> Result<String, ConfigError> {
+/// A config file's text; a missing or unreadable file is a config error under `key`.
+pub(super) fn read(path: &Path, key: &str) -> Result<String, ConfigError> {
     std::fs::read_to_string(path)
         .map_err(|e| ConfigError::new(key, format!("cannot read {}: {e}", path.display())))
+}
+
+/// A learner error for the CLI: configuration errors exit 64 naming their key, others stay errors.
+pub(super) fn config_error(e: LearnerError) -> anyhow::Error {
+    match e {
+        LearnerError::Config { key, reason } => ConfigError::new(key, reason).into(),
+        other => anyhow::Error::new(other),
+    }
 }
 
 /// Parses a TOML document into `T`, naming the offending key on error.

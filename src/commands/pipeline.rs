@@ -7,11 +7,10 @@
 //! bootfly pipeline --out runs/splits-ours-quick-s1 --resume
 //! ```
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
-use learner::LearnerError;
 use learner::metrics::MetricsLine;
 use learner::pipeline::{Method, ObsMode, PipelineConfig, RunOptions, run_pipeline};
 use policy::burn::tensor::Device;
@@ -20,7 +19,7 @@ use sim::{AeroCoeffs, AeroModel, EnvConfig, VehicleParams};
 use crate::cli::SimMode;
 use crate::config_error::ConfigError;
 
-use super::env_setup::{parse_toml, resolve_track};
+use super::env_setup::{config_error, parse_toml, read, resolve_track};
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
@@ -128,18 +127,6 @@ pub struct PipelineArgs {
     /// no per-iteration progress lines
     #[arg(long)]
     pub quiet: bool,
-}
-
-fn read(path: &Path, key: &str) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path)
-        .map_err(|e| ConfigError::new(key, format!("cannot read {}: {e}", path.display())))
-}
-
-fn config_error(e: LearnerError) -> anyhow::Error {
-    match e {
-        LearnerError::Config { key, reason } => ConfigError::new(key, reason).into(),
-        other => anyhow::Error::new(other),
-    }
 }
 
 /// A pipeline TOML; parse errors name the key (`rl.adaptive.interval`).

@@ -6,12 +6,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use learner::LearnerError;
 use learner::encoder_pretrain::{PretrainConfig, pretrain};
 use policy::burn::tensor::Device;
 use sim::RenderConfig;
 
-use super::env_setup::{parse_toml, resolve_env};
+use super::env_setup::{config_error, parse_toml, read, resolve_env};
 use crate::cli::EnvArgs;
 use crate::config_error::ConfigError;
 
@@ -43,18 +42,6 @@ pub struct PretrainEncoderArgs {
     pub lr: Option<f64>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-}
-
-fn read(path: &PathBuf, key: &str) -> Result<String, ConfigError> {
-    std::fs::read_to_string(path)
-        .map_err(|e| ConfigError::new(key, format!("cannot read {}: {e}", path.display())))
-}
-
-fn config_error(e: LearnerError) -> anyhow::Error {
-    match e {
-        LearnerError::Config { key, reason } => ConfigError::new(key, reason).into(),
-        other => other.into(),
-    }
 }
 
 pub fn run(a: PretrainEncoderArgs) -> anyhow::Result<()> {

@@ -22,7 +22,7 @@ use learner::pipeline::{Method, PipelineConfig, RunOptions, run_pipeline};
 use learner::teacher::{TrainOptions, train};
 use policy::burn::tensor::Device;
 
-use super::env_setup::resolve_track;
+use super::env_setup::{config_error, resolve_track};
 use super::pipeline::Preset;
 use crate::config_error::ConfigError;
 
@@ -196,13 +196,6 @@ pub fn to_svg(rows: &[SweepRow], budget: u64) -> String {
         }),
         chart(format!("Success rate, budget {budget}"), "SR %", "SR", &|r| r.success_rate),
     ])
-}
-
-fn config_error(e: LearnerError) -> anyhow::Error {
-    match e {
-        LearnerError::Config { key, reason } => ConfigError::new(key, reason).into(),
-        other => anyhow::Error::new(other),
-    }
 }
 
 fn base_config(a: &SweepArgs) -> Result<PipelineConfig, ConfigError> {

@@ -5,13 +5,10 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use learner::LearnerError;
 use learner::teacher::{IterationReport, TeacherConfig, TrainOptions, train};
 use policy::burn::tensor::Device;
 
-use crate::config_error::ConfigError;
-
-use super::env_setup::parse_toml;
+use super::env_setup::{config_error, parse_toml, read};
 
 #[derive(Args, Debug)]
 pub struct TeacherArgs {
@@ -39,11 +36,7 @@ pub struct TeacherArgs {
 
 pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
     let mut cfg = match &a.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| ConfigError::new("config", format!("cannot read {}: {e}", p.display())))?;
-            parse_toml::<TeacherConfig>(&text, "teacher")?
-        }
+        Some(p) => parse_toml::<TeacherConfig>(&read(p, "config")?, "teacher")?,
         None => TeacherConfig::default(),
     };
     if let Some(t) = &a.track {
@@ -51,10 +44,7 @@ pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
     }
     cfg.total_steps = a.steps.unwrap_or(cfg.total_steps);
     cfg.seed = a.seed.unwrap_or(cfg.seed);
-    cfg.validate().map_err(|e| match e {
-        LearnerError::Config { key, reason } => anyhow::Error::new(ConfigError::new(key, reason)),
-        other => other.into(),
-    })?;
+    cfg.validate().map_err(config_error)?;
     let out = a.out.unwrap_or_else(|| PathBuf::from(format!("runs/teacher-{}", cfg.env.track)));
     let ckpt = out.join("checkpoint");
     let resume = a.resume.then_some(ckpt.as_path());
