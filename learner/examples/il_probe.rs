@@ -3,12 +3,12 @@
 //! dimension against the label variance, then the closed-loop evaluation.
 //!
 //! ```text
-//! cargo run --release -p learner --example il_probe -- [steps_per_env] [grad_steps] [lr] [history] [track] [noise_px] [dropout]
+//! cargo run --release -p learner --example il_probe -- [steps_per_env] [grad_steps] [lr] [history] [track] [noise_px] [dropout] [scripted|policy.bin]
 //! ```
 
 use learner::imitation::{CollectSpec, Expert, StudentTrainer, collect};
 use learner::{ActorInput, StudentObs, evaluate_policy};
-use policy::ActorConfig;
+use policy::{ActorConfig, Policy};
 use policy::burn::tensor::Device;
 use sim::{EnvConfig, EvalConfig, Rng, ScriptedPilot, Track};
 
@@ -23,7 +23,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     env.camera.dropout = arg(6, env.camera.dropout);
     println!("camera noise {} px, dropout {}", env.camera.noise_px, env.camera.dropout);
     let track = Track::builtin(args.get(4).map(String::as_str).unwrap_or("splits"))?;
-    let expert = Expert::Scripted(ScriptedPilot::default());
+    let expert = match args.get(7).map(String::as_str) {
+        None | Some("scripted") => Expert::Scripted(ScriptedPilot::default()),
+        Some(path) => Expert::Learned(Box::new(Policy::from_bytes(&std::fs::read(path)?, &Device::flex())?)),
+    };
     let spec = CollectSpec {
         env: &env,
         obs: &StudentObs::corners(),
@@ -56,6 +59,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!("{n} samples; label mean {mean:.3?} var {var:.4?}");
+    let saturated = (0..n).filter(|&i| data.label(i)[0] > 0.99).count();
+    println!("collective label > 0.99 in {:.1}% of samples", 100.0 * saturated as f64 / n as f64);
     let cfg = ActorConfig::student_corners(h);
     let mut t = StudentTrainer::new(&cfg, 1, &Device::flex(), 2, 10.0)?;
     let sample: Vec<usize> = (0..n).step_by((n / 20_000).max(1)).collect();
@@ -71,10 +76,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         d.gather_labels(&idx, &mut l);
         let mut out = vec![0.0; l.len()];
         t.policy()?.mean_actions(&w, idx.len(), &mut out)?;
-        let mut e = [0.0f64; 4];
+        let (mut e, mut bias) = ([0.0f64; 4], [0.0f64; 4]);
         for (i, (o, y)) in out.iter().zip(&l).enumerate() {
             e[i % 4] += ((o - y) as f64).powi(2) / idx.len() as f64;
+            bias[i % 4] += (o - y) as f64 / idx.len() as f64;
         }
+        println!("    bias (prediction − label) {bias:.4?}");
         Ok(e)
     };
     for g in 0..=grad_steps {

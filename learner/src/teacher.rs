@@ -14,7 +14,7 @@ use std::time::Instant;
 use policy::burn::tensor::Device;
 use policy::{ActorConfig, CriticConfig, Policy};
 use serde::{Deserialize, Serialize};
-use sim::{EnvConfig, EvalConfig, EvalReport, TEACHER_OBS_DIM, Track, VecEnv};
+use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, TEACHER_OBS_DIM, Track, VecEnv};
 
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
@@ -45,6 +45,9 @@ pub struct TeacherConfig {
     /// `eval.trials > 0`).
     pub eval_every: usize,
     pub eval: EvalConfig,
+    /// Actuation noise of the *training* envs (evaluation flies clean): the recovery margin a
+    /// student's imitation errors need (see `sim::ActionNoise`). Replaces `env.action_noise`.
+    pub action_noise: ActionNoise,
 }
 
 impl Default for TeacherConfig {
@@ -65,6 +68,7 @@ impl Default for TeacherConfig {
             checkpoint_every: 50,
             eval_every: 0,
             eval: EvalConfig::default(),
+            action_noise: ActionNoise::default(),
         }
     }
 }
@@ -72,6 +76,9 @@ impl Default for TeacherConfig {
 impl TeacherConfig {
     pub fn validate(&self) -> Result<(), LearnerError> {
         self.env.validate().map_err(|e| LearnerError::Sim(e.to_string()))?;
+        self.action_noise
+            .validate()
+            .map_err(|e| LearnerError::Config { key: "teacher.action_noise", reason: e.to_string() })?;
         self.ppo.validate()?;
         self.actor.validate()?;
         if self.actor.obs_dim() != TEACHER_OBS_DIM || self.critic.obs_dim() != TEACHER_OBS_DIM {
@@ -184,6 +191,8 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
     let track = Track::builtin(&cfg.env.track).map_err(|e| LearnerError::Sim(e.to_string()))?;
     let mut env_cfg = cfg.env.clone();
     env_cfg.student_obs = false;
+    env_cfg.action_noise = ActionNoise::default();
+    let train_env = EnvConfig { action_noise: cfg.action_noise, ..env_cfg.clone() };
 
     let (mut learner, mut state) = match opts.resume {
         Some(dir) => {
@@ -211,7 +220,7 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
     // A resumed run's envs restart from fresh episodes: episode state is not checkpointed (the
     // seed is shifted so it does not replay the first run's starts).
     let env_seed = cfg.seed.wrapping_add(state.iteration.wrapping_mul(0x9E37_79B9));
-    let venv = VecEnv::with_track(&env_cfg, track.clone(), cfg.num_envs, env_seed)
+    let venv = VecEnv::with_track(&train_env, track.clone(), cfg.num_envs, env_seed)
         .map_err(|e| LearnerError::Sim(e.to_string()))?;
     let mut source = VecEnvSource::new(venv, cfg.rollout_steps, ActorInput::Teacher, cfg.seed)?;
     if opts.resume.is_some() {

@@ -9,6 +9,7 @@ use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::SimError;
+use crate::action_noise::{self, ActionNoise};
 use crate::aero::AeroModel;
 use crate::camera::{Camera, CameraConfig};
 use crate::controller::{self, Command};
@@ -45,6 +46,9 @@ pub struct EnvConfig {
     pub reward: RewardConfig,
     pub randomization: RandomizationConfig,
     pub disturbances: Disturbances,
+    /// Training-time actuation noise added to every executed action (off by default; see
+    /// [`ActionNoise`]). Teachers train with it for recovery margin; evaluation never uses it.
+    pub action_noise: ActionNoise,
     /// policy rate, Hz
     pub control_hz: f64,
     /// longest physics sub-step, s; the number of RK4 sub-steps is ceil(1/(control_hz·max_substep))
@@ -73,6 +77,7 @@ impl Default for EnvConfig {
             reward: RewardConfig::default(),
             randomization: RandomizationConfig::default(),
             disturbances: Disturbances::default(),
+            action_noise: ActionNoise::default(),
             control_hz: 60.0,
             max_substep: 0.002,
             max_steps: 3000,
@@ -121,6 +126,7 @@ impl EnvConfig {
         }
         check(d.jump_size.is_finite() && d.jump_size >= 0.0, "env.disturbances.jump_size", "must be >= 0")?;
         self.randomization.validate()?;
+        self.action_noise.validate()?;
         Camera::new(&self.camera)?;
         Ok(())
     }
@@ -242,7 +248,15 @@ pub struct Env {
     stats: EpisodeStats,
     history: Option<FrameHistory>,
     frame: Vec<f32>,
+    /// Its own stream, so switching the noise on leaves every other draw (starts, corner noise)
+    /// as it was.
+    noise_rng: Rng,
+    /// The actuation noise of the next step (zero while `action_noise` is off).
+    noise: [f32; 4],
 }
+
+/// Decorrelates the actuation-noise stream from the env's main one.
+const NOISE_STREAM: u64 = 0xA11C_E5EE_D000_0001;
 
 impl Env {
     pub fn new(shared: &EnvShared, index: usize, seed: u64) -> Self {
@@ -264,6 +278,8 @@ impl Env {
             stats: empty_stats(index),
             history,
             frame: vec![-1.0; cfg.corner_dim()],
+            noise_rng: Rng::derive(seed ^ NOISE_STREAM, index as u64),
+            noise: [0.0; 4],
         };
         env.reset(shared);
         env
@@ -296,6 +312,9 @@ impl Env {
         self.last_action = [0.0; 4];
         self.prev_gate_distance = (self.track.gates[0].center - start).norm();
         self.stats = empty_stats(self.index);
+        if cfg.action_noise.is_on() {
+            self.noise = cfg.action_noise.initial(&mut self.noise_rng);
+        }
         if let Some(h) = &mut self.history {
             h.reset();
         }
@@ -338,7 +357,10 @@ impl Env {
     /// The low-level command for `action` (the first half of [`Env::step`]).
     #[inline]
     pub(crate) fn command(&self, action: &[f32; 4]) -> Command {
-        Command::from_action(&self.vehicle, action)
+        if self.noise == [0.0; 4] {
+            return Command::from_action(&self.vehicle, action);
+        }
+        Command::from_action(&self.vehicle, &action_noise::perturb(action, &self.noise))
     }
 
     /// The second half of [`Env::step`]: everything after the physics, given the state `next` that
@@ -351,6 +373,9 @@ impl Env {
         mut next: QuadState,
     ) -> StepResult {
         let cfg = &shared.cfg;
+        if cfg.action_noise.is_on() {
+            cfg.action_noise.advance(&mut self.noise, shared.dt, &mut self.noise_rng);
+        }
         let p0 = self.state.position;
         let d = &cfg.disturbances;
         if d.jump_prob > 0.0 && self.rng.bernoulli(d.jump_prob) {
@@ -569,6 +594,30 @@ mod tests {
         }
         assert_eq!(env.stats().outcome, Outcome::TimeLimit);
         assert_eq!(env.stats().length, 120);
+    }
+
+    /// Actuation noise moves the drone off the commanded path, reproducibly per seed, while the
+    /// start (drawn from the env's main stream) is the same as without it.
+    #[test]
+    fn action_noise_perturbs_the_flight_reproducibly_and_leaves_the_start_alone() {
+        let clean = shared(600);
+        let noisy_cfg = EnvConfig { action_noise: ActionNoise { std: 0.2, tau: 0.1 }, ..clean.cfg.clone() };
+        let noisy = EnvShared::new(&noisy_cfg, Track::builtin("splits").unwrap()).unwrap();
+        let fly = |sh: &EnvShared, seed: u64| {
+            let mut env = Env::new(sh, 0, seed);
+            let start = env.state().position;
+            let a = hover_action(&env);
+            for _ in 0..60 {
+                env.step(sh, &a);
+            }
+            (start, env.state().position)
+        };
+        let (s0, p0) = fly(&clean, 7);
+        let (s1, p1) = fly(&noisy, 7);
+        assert_eq!(s0, s1, "the noise has its own random stream");
+        assert!((p1 - p0).norm() > 0.05, "one second of σ 0.2 noise moves the drone: {}", (p1 - p0).norm());
+        assert_eq!(fly(&noisy, 7), (s1, p1), "same seed, same noise");
+        assert_ne!(fly(&noisy, 8).1, p1);
     }
 
     #[test]

@@ -7,6 +7,7 @@
 //! Invariant: this crate does no I/O beyond parsing strings it is handed, and stepping never fails —
 //! a crash or leaving the arena is an episode event, not an `Err`.
 
+pub mod action_noise;
 pub mod aero;
 pub mod batch;
 pub mod camera;
@@ -25,6 +26,7 @@ pub mod track;
 pub mod vec_env;
 pub mod vehicle;
 
+pub use action_noise::ActionNoise;
 pub use aero::{AeroCoeffs, AeroModel};
 pub use camera::{Camera, CameraConfig};
 pub use controller::Command;
