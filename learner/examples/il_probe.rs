@@ -8,8 +8,8 @@
 
 use learner::imitation::{CollectSpec, Expert, StudentTrainer, collect};
 use learner::{ActorInput, StudentObs, evaluate_policy};
-use policy::{ActorConfig, Policy};
 use policy::burn::tensor::Device;
+use policy::{ActorConfig, Policy};
 use sim::{EnvConfig, EvalConfig, Rng, ScriptedPilot, Track};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

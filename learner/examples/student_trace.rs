@@ -5,8 +5,8 @@
 //! cargo run --release -p learner --example student_trace -- student.bin teacher.bin [track] [steps] [history]
 //! ```
 
-use learner::imitation::{CollectSpec, Expert, collect};
 use learner::StudentObs;
+use learner::imitation::{CollectSpec, Expert, collect};
 use policy::Policy;
 use policy::burn::tensor::Device;
 use sim::{EnvConfig, Rng, Track, VecEnv};
@@ -40,8 +40,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if t % 4 == 0 {
             println!(
                 "t {t:3} pos [{:5.2} {:5.2} {:5.2}] vel [{:5.2} {:5.2} {:5.2}] | student {:5.2?} teacher {:5.2?}",
-                s.position.x, s.position.y, s.position.z, s.velocity.x, s.velocity.y, s.velocity.z,
-                a, out.data.label(t)
+                s.position.x,
+                s.position.y,
+                s.position.z,
+                s.velocity.x,
+                s.velocity.y,
+                s.velocity.z,
+                a,
+                out.data.label(t)
             );
         }
         replay.step(a);

@@ -368,3 +368,32 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
         final_eval,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped robust-teacher stage parses, is valid, and changes only what it says: the
+    /// budget, the evaluation cadence and the training-time actuation noise.
+    #[test]
+    fn the_robust_teacher_config_turns_on_actuation_noise_only_for_training() {
+        let cfg: TeacherConfig =
+            toml::from_str(include_str!("../../configs/teacher-splits-robust.toml")).unwrap();
+        cfg.validate().unwrap();
+        assert_eq!(cfg.action_noise, ActionNoise { std: 0.1, tau: 0.05 });
+        assert!(!cfg.env.action_noise.is_on(), "evaluation and the shared env stay clean");
+        let reset = TeacherConfig {
+            total_steps: TeacherConfig::default().total_steps,
+            eval_every: 0,
+            eval: EvalConfig::default(),
+            action_noise: ActionNoise::default(),
+            ..cfg
+        };
+        assert_eq!(reset, TeacherConfig::default());
+        let bad = TeacherConfig {
+            action_noise: ActionNoise { std: f64::NAN, tau: 0.1 },
+            ..TeacherConfig::default()
+        };
+        assert!(bad.validate().unwrap_err().to_string().contains("teacher.action_noise"));
+    }
+}
