@@ -32,11 +32,15 @@ pub enum ObsMode {
     Pixels,
     /// Corners followed by the embedding (the student gives each its own TCN stream).
     Both,
+    /// The privileged state (`sim::TEACHER_OBS_DIM` floats) as the frame: a diagnostic student
+    /// with the corner student's TCN, imitation and fine-tuning, which separates what the camera
+    /// input carries from what the learning machinery can do. In-process only.
+    State,
 }
 
 impl ObsMode {
     pub fn uses_pixels(self) -> bool {
-        self != ObsMode::Corners
+        matches!(self, ObsMode::Pixels | ObsMode::Both)
     }
 
     /// Window slots before an episode's first frame. Corners pad with −1 (an empty corner slot,
@@ -45,7 +49,7 @@ impl ObsMode {
     /// unambiguous there, and one value keeps the dataset's padding a single number.
     pub fn pad(self) -> f32 {
         match self {
-            ObsMode::Pixels => 0.0,
+            ObsMode::Pixels | ObsMode::State => 0.0,
             ObsMode::Corners | ObsMode::Both => -1.0,
         }
     }
@@ -149,6 +153,7 @@ impl StudentObs {
             ObsMode::Corners => env.corner_dim(),
             ObsMode::Pixels => embed,
             ObsMode::Both => env.corner_dim() + embed,
+            ObsMode::State => TEACHER_OBS_DIM,
         }
     }
 
@@ -195,7 +200,7 @@ impl ActorInput {
     }
 }
 
-/// Rendered-and-encoded frames and their windows, one row per env.
+/// The renderer and encoder of a pixel student, with their per-step buffers.
 struct PixelState {
     renderer: Renderer,
     encoder: Arc<dyn FrameEncoder>,
@@ -203,6 +208,11 @@ struct PixelState {
     scratch: BatchScratch,
     rgb: Vec<u8>,
     embed: Vec<f32>,
+}
+
+/// Newest frames and H-frame windows (one row per env) for the modes whose windows `sim` does not
+/// build itself (all but corners).
+struct OwnWindows {
     frames: Vec<f32>,
     windows: Vec<f32>,
 }
@@ -214,6 +224,7 @@ pub struct Observer {
     frame_dim: usize,
     pad: f32,
     pixels: Option<Box<PixelState>>,
+    own: Option<OwnWindows>,
 }
 
 impl Observer {
@@ -221,7 +232,7 @@ impl Observer {
     pub fn new(input: &ActorInput, venv: &VecEnv) -> Result<Self, LearnerError> {
         let cfg = venv.config();
         let n = venv.num_envs();
-        let (mut frame_dim, mut pad, mut pixels) = (0, 0.0, None);
+        let (mut frame_dim, mut pad, mut pixels, mut own) = (0, 0.0, None, None);
         if let ActorInput::Student(s) = input {
             if !cfg.student_obs {
                 return Err(LearnerError::Config {
@@ -242,12 +253,16 @@ impl Observer {
                     scratch: BatchScratch::new(),
                     rgb: vec![0; n * frame_len],
                     embed: vec![0.0; n * cam.embed_dim()],
-                    frames: vec![pad; n * frame_dim],
-                    windows: vec![pad; n * cfg.history * frame_dim],
                 }));
             }
+            if s.mode() != ObsMode::Corners {
+                own = Some(OwnWindows {
+                    frames: vec![pad; n * frame_dim],
+                    windows: vec![pad; n * cfg.history * frame_dim],
+                });
+            }
         }
-        Ok(Self { input: input.clone(), history: cfg.history, frame_dim, pad, pixels })
+        Ok(Self { input: input.clone(), history: cfg.history, frame_dim, pad, pixels, own })
     }
 
     pub fn input(&self) -> &ActorInput {
@@ -276,21 +291,26 @@ impl Observer {
 
     /// `all_fresh`: every env starts a window; otherwise those `venv` reports as just ended.
     fn refresh(&mut self, venv: &VecEnv, all_fresh: bool) -> Result<(), LearnerError> {
-        let Some(px) = self.pixels.as_deref_mut() else { return Ok(()) };
+        let Some(own) = self.own.as_mut() else { return Ok(()) };
         let (f, h, pad) = (self.frame_dim, self.history, self.pad);
-        render_batch(&px.renderer, venv.envs(), &mut px.scratch, &mut px.rgb);
-        encode_parallel(px.encoder.as_ref(), &px.rgb, &mut px.embed)?;
-        let e = px.encoder.embed_dim();
-        let c = f - e;
-        let corners = venv.corner_frames();
-        for (i, frame) in px.frames.chunks_exact_mut(f).enumerate() {
-            if px.with_corners {
-                frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
+        match self.pixels.as_deref_mut() {
+            Some(px) => {
+                render_batch(&px.renderer, venv.envs(), &mut px.scratch, &mut px.rgb);
+                encode_parallel(px.encoder.as_ref(), &px.rgb, &mut px.embed)?;
+                let e = px.encoder.embed_dim();
+                let c = f - e;
+                let corners = venv.corner_frames();
+                for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
+                    if px.with_corners {
+                        frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
+                    }
+                    frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
+                }
             }
-            frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
+            None => own.frames.copy_from_slice(venv.teacher_obs()),
         }
         for (i, (window, frame)) in
-            px.windows.chunks_exact_mut(h * f).zip(px.frames.chunks_exact(f)).enumerate()
+            own.windows.chunks_exact_mut(h * f).zip(own.frames.chunks_exact(f)).enumerate()
         {
             if all_fresh || venv.terminated()[i] || venv.truncated()[i] {
                 window.fill(pad);
@@ -304,18 +324,18 @@ impl Observer {
 
     /// The actor network's input: the state, or each env's H-frame window (oldest first).
     pub fn actor_obs<'a>(&'a self, venv: &'a VecEnv) -> &'a [f32] {
-        match (&self.input, &self.pixels) {
+        match (&self.input, &self.own) {
             (ActorInput::Teacher, _) => venv.teacher_obs(),
-            (ActorInput::Student(_), Some(px)) => &px.windows,
+            (ActorInput::Student(_), Some(own)) => &own.windows,
             (ActorInput::Student(_), None) => venv.student_obs(),
         }
     }
 
     /// Each env's newest student frame (empty for the teacher).
     pub fn frames<'a>(&'a self, venv: &'a VecEnv) -> &'a [f32] {
-        match (&self.input, &self.pixels) {
+        match (&self.input, &self.own) {
             (ActorInput::Teacher, _) => &[],
-            (ActorInput::Student(_), Some(px)) => &px.frames,
+            (ActorInput::Student(_), Some(own)) => &own.frames,
             (ActorInput::Student(_), None) => venv.corner_frames(),
         }
     }
@@ -396,6 +416,27 @@ mod tests {
             // max_steps 4: every env restarted within the 6 steps.
             assert!(history.iter().all(|h| h.len() < 6));
         }
+    }
+
+    /// A state student's window is the privileged state of its last H steps, newest last.
+    #[test]
+    fn state_windows_hold_the_privileged_state() {
+        let h = 2;
+        let env = EnvConfig { student_obs: true, history: h, ..EnvConfig::default() };
+        let obs = StudentObs::new(ObsMode::State, None).unwrap();
+        assert_eq!(obs.streams(&env), [TEACHER_OBS_DIM]);
+        let mut venv = VecEnv::new(&env, 2, 3).unwrap();
+        let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+        o.begin(&venv).unwrap();
+        let first = venv.teacher_obs().to_vec();
+        let d = TEACHER_OBS_DIM;
+        assert_eq!(&o.actor_obs(&venv)[..d], vec![0.0; d].as_slice(), "padding before the first frame");
+        assert_eq!(&o.actor_obs(&venv)[d..2 * d], &first[..d]);
+        venv.step(&[0.0; 8]);
+        o.advance(&venv).unwrap();
+        assert_eq!(&o.actor_obs(&venv)[..d], &first[..d], "the older frame moved back");
+        assert_eq!(&o.actor_obs(&venv)[2 * d + d..4 * d], &venv.teacher_obs()[d..2 * d]);
+        assert_eq!(o.frames(&venv), venv.teacher_obs());
     }
 
     #[test]

@@ -60,6 +60,9 @@ pub enum ObsArg {
     Pixels,
     /// corners and embeddings, each through its own TCN
     Both,
+    /// the privileged state through the student's TCN (a diagnostic: what imitation reaches when
+    /// the input carries everything)
+    State,
 }
 
 #[derive(Args, Debug)]
@@ -178,6 +181,7 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
         Some(ObsArg::Corners) => cfg.set_obs(ObsMode::Corners),
         Some(ObsArg::Pixels) => cfg.set_obs(ObsMode::Pixels),
         Some(ObsArg::Both) => cfg.set_obs(ObsMode::Both),
+        Some(ObsArg::State) => cfg.set_obs(ObsMode::State),
         None => {}
     }
     if let Some(p) = &a.encoder {

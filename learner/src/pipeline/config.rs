@@ -223,6 +223,7 @@ impl PipelineConfig {
             ObsMode::Corners => vec![corners],
             ObsMode::Pixels => vec![embed],
             ObsMode::Both => vec![corners, embed],
+            ObsMode::State => vec![sim::TEACHER_OBS_DIM],
         }
     }
 

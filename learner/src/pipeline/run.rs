@@ -212,7 +212,7 @@ fn student_obs(
     summary: &mut RunSummary,
 ) -> Result<StudentObs, LearnerError> {
     if !cfg.obs.uses_pixels() {
-        return Ok(StudentObs::corners());
+        return StudentObs::new(cfg.obs, None);
     }
     let own = dir.join("encoder");
     let path = cfg.pixels.encoder.clone().unwrap_or_else(|| own.join("encoder.bin"));
