@@ -6,7 +6,8 @@
 //! (`learner/examples/teacher_margin.rs`). An imitating student's errors are small but
 //! *correlated* in time, exactly what this process models; a teacher trained under it must learn
 //! to recover from them, and DAgger's labels are only useful where the teacher can recover.
-//! Off (`std = 0`) by default, so the nominal environment is unchanged.
+//! Off (`std = 0`) by default, so the nominal environment is unchanged; evaluation
+//! (`crate::eval_env_config`) always switches it off.
 
 use serde::{Deserialize, Serialize};
 
@@ -99,5 +100,9 @@ mod tests {
         let e = ActionNoise { std: 0.1, tau: 0.0 }.validate().unwrap_err().to_string();
         assert!(e.contains("env.action_noise.tau"), "{e}");
         assert!(!ActionNoise::default().is_on());
+        let noisy =
+            crate::EnvConfig { action_noise: ActionNoise { std: 0.1, tau: 0.05 }, ..Default::default() };
+        let eval = crate::eval_env_config(&noisy, &crate::EvalConfig::default());
+        assert!(!eval.action_noise.is_on(), "evaluation flies without actuation noise");
     }
 }
