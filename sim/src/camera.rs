@@ -19,6 +19,12 @@
 //! normalised to [0, 1] (u/width, v/height), sorted by u (then v), written as (u, v) pairs, and the rest
 //! of the slots are (−1, −1). Occlusion (by other
 //! gates or by a gate's own frame) is not modelled, and gates seen from behind are detected too.
+//!
+//! `order = "gate"` (not the paper's; an ablation) keeps each corner's identity instead: the
+//! `slots / 4` gates whose centres are nearest the camera (among those in front of it) fill four
+//! slots each, nearest gate first, in the gate's own corner order, with a missed or out-of-view
+//! corner left at (−1, −1) in its place. Sorting by u reshuffles every later slot whenever a
+//! corner drops out or enters the view, which a temporal network cannot difference across frames.
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -35,6 +41,17 @@ pub const MIN_DEPTH: f64 = 1e-3;
 
 /// Padding value of an empty corner slot (both coordinates).
 pub const MISSING: f32 = -1.0;
+
+/// How detections are assigned to slots (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CornerOrder {
+    /// The paper's: the nearest detections, sorted by u then v.
+    #[default]
+    U,
+    /// Four slots per gate, nearest gate first, each corner in its own slot.
+    Gate,
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -57,6 +74,8 @@ pub struct CameraConfig {
     pub dropout: f64,
     /// number of corner slots in one frame (2 floats each)
     pub slots: usize,
+    /// slot assignment: `u` (the paper's) or `gate`
+    pub order: CornerOrder,
 }
 
 impl Default for CameraConfig {
@@ -72,6 +91,7 @@ impl Default for CameraConfig {
             noise_px: 10.0,
             dropout: 0.1,
             slots: 16,
+            order: CornerOrder::U,
         }
     }
 }
@@ -106,6 +126,9 @@ impl CameraConfig {
         }
         if self.slots == 0 || self.slots > MAX_SLOTS {
             return bad("slots", format!("must be in 1..={MAX_SLOTS}, got {}", self.slots));
+        }
+        if self.order == CornerOrder::Gate && !self.slots.is_multiple_of(4) {
+            return bad("slots", format!("order \"gate\" needs a multiple of 4 slots, got {}", self.slots));
         }
         Ok(())
     }
@@ -224,6 +247,9 @@ impl Camera {
         out: &mut [f32],
     ) {
         assert_eq!(out.len(), self.obs_dim(), "corner observation buffer length");
+        if self.cfg.order == CornerOrder::Gate {
+            return self.corners_by_gate(p_wb, r_wb, gates, rng, noisy, out);
+        }
         let (w, h) = (self.cfg.width as f64, self.cfg.height as f64);
         // Candidates are kept in a fixed buffer; when it is full, a nearer detection replaces the
         // farthest one, so the nearest MAX_SLOTS survive whatever the number of gates.
@@ -294,6 +320,60 @@ impl Camera {
                 pair[1] = (from_order_key(k as u64) / h) as f32;
             } else {
                 pair.fill(MISSING);
+            }
+        }
+    }
+
+    /// [`CornerOrder::Gate`]: four slots per gate, nearest gate centre first. Does not allocate.
+    fn corners_by_gate(
+        &self,
+        p_wb: &Vector3<f64>,
+        r_wb: &Matrix3<f64>,
+        gates: &[Gate],
+        rng: &mut Rng,
+        noisy: bool,
+        out: &mut [f32],
+    ) {
+        let (w, h) = (self.cfg.width as f64, self.cfg.height as f64);
+        let r_wc = r_wb * self.r_bc;
+        let wanted = self.cfg.slots / 4;
+        // (distance, gate index) of the nearest `wanted` gates in front, kept sorted.
+        let mut near = [(f64::INFINITY, usize::MAX); MAX_SLOTS / 4];
+        for (g, gate) in gates.iter().enumerate() {
+            let rel = gate.center - p_wb;
+            if r_wc.tr_mul(&rel).z < MIN_DEPTH {
+                continue;
+            }
+            let d = rel.norm();
+            if d < near[wanted - 1].0 {
+                let mut i = wanted - 1;
+                while i > 0 && near[i - 1].0 > d {
+                    near[i] = near[i - 1];
+                    i -= 1;
+                }
+                near[i] = (d, g);
+            }
+        }
+        out.fill(MISSING);
+        for (slot_gate, &(_, g)) in near[..wanted].iter().enumerate() {
+            if g == usize::MAX {
+                break;
+            }
+            for (k, corner) in gates[g].corners().iter().enumerate() {
+                let Some((mut u, mut v)) = self.project_camera(&r_wc.tr_mul(&(corner - p_wb))) else {
+                    continue;
+                };
+                if noisy {
+                    if rng.bernoulli(self.cfg.dropout) {
+                        continue;
+                    }
+                    let e = self.cfg.noise_px;
+                    u = (u + rng.range(-e, e)).clamp(0.0, w);
+                    v = (v + rng.range(-e, e)).clamp(0.0, h);
+                }
+                let at = 2 * (4 * slot_gate + k);
+                out[at] = (u / w) as f32;
+                out[at + 1] = (v / h) as f32;
             }
         }
     }
@@ -394,6 +474,43 @@ mod tests {
 
     fn gate_ahead() -> Vec<Gate> {
         vec![Gate::new(v(4.0, 0.0, 0.0), 0.0, GateGeometry::default())]
+    }
+
+    /// Gate order: the nearer gate fills slots 0–3 and the farther 4–7, each corner in the slot
+    /// of its index; a corner that is lost leaves its own slot empty and moves nothing else.
+    #[test]
+    fn gate_order_keeps_every_corner_in_its_own_slot() {
+        let cfg = CameraConfig { tilt_deg: 0.0, order: CornerOrder::Gate, slots: 8, ..Default::default() };
+        let cam = Camera::new(&cfg).unwrap();
+        let near = Gate::new(v(4.0, 0.0, 0.0), 0.0, GateGeometry::default());
+        let far = Gate::new(v(9.0, 1.0, 0.0), 0.0, GateGeometry::default());
+        let behind = Gate::new(v(-3.0, 0.0, 0.0), 0.0, GateGeometry::default());
+        let gates = [far.clone(), behind, near.clone()];
+        let mut out = vec![0.0f32; cam.obs_dim()];
+        let (p, r) = (Vector3::zeros(), Matrix3::identity());
+        cam.corner_observation(&p, &r, &gates, &mut Rng::new(1), false, &mut out);
+        for (g, gate) in [&near, &far].into_iter().enumerate() {
+            for (k, c) in gate.corners().iter().enumerate() {
+                let (u, v) = cam.project(&p, &r, c).unwrap();
+                let at = 2 * (4 * g + k);
+                assert!(
+                    (out[at] as f64 - u / 1280.0).abs() < 1e-6
+                        && (out[at + 1] as f64 - v / 760.0).abs() < 1e-6
+                );
+            }
+        }
+        // Turn so the near gate's right-hand corners leave the image: they read missing, the
+        // rest stay where they were.
+        let r = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 0.9).into_inner();
+        cam.corner_observation(&p, &r, &[near.clone()], &mut Rng::new(1), false, &mut out);
+        let slots: Vec<bool> = out.chunks(2).take(4).map(|c| c[0] != MISSING).collect();
+        for (k, c) in near.corners().iter().enumerate() {
+            assert_eq!(slots[k], cam.project(&p, &r, c).is_some(), "corner {k}");
+        }
+        assert!(slots.iter().any(|s| *s) && slots.iter().any(|s| !*s), "{slots:?}");
+        assert!(out[8..].iter().all(|&x| x == MISSING));
+        let bad = CameraConfig { order: CornerOrder::Gate, slots: 6, ..Default::default() };
+        assert!(bad.validate().is_err());
     }
 
     #[test]

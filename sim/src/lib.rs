@@ -28,7 +28,7 @@ pub mod vehicle;
 
 pub use action_noise::ActionNoise;
 pub use aero::{AeroCoeffs, AeroModel};
-pub use camera::{Camera, CameraConfig};
+pub use camera::{Camera, CameraConfig, CornerOrder};
 pub use controller::Command;
 pub use dynamics::QuadState;
 pub use env::{CrashCause, Disturbances, Env, EnvConfig, EnvShared, EpisodeStats, Outcome, StepResult};
