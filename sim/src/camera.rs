@@ -485,7 +485,7 @@ mod tests {
         let near = Gate::new(v(4.0, 0.0, 0.0), 0.0, GateGeometry::default());
         let far = Gate::new(v(9.0, 1.0, 0.0), 0.0, GateGeometry::default());
         let behind = Gate::new(v(-3.0, 0.0, 0.0), 0.0, GateGeometry::default());
-        let gates = [far.clone(), behind, near.clone()];
+        let gates = [far, behind, near];
         let mut out = vec![0.0f32; cam.obs_dim()];
         let (p, r) = (Vector3::zeros(), Matrix3::identity());
         cam.corner_observation(&p, &r, &gates, &mut Rng::new(1), false, &mut out);
@@ -502,7 +502,7 @@ mod tests {
         // Turn so the near gate's right-hand corners leave the image: they read missing, the
         // rest stay where they were.
         let r = nalgebra::Rotation3::from_axis_angle(&Vector3::z_axis(), 0.9).into_inner();
-        cam.corner_observation(&p, &r, &[near.clone()], &mut Rng::new(1), false, &mut out);
+        cam.corner_observation(&p, &r, &[near], &mut Rng::new(1), false, &mut out);
         let slots: Vec<bool> = out.chunks(2).take(4).map(|c| c[0] != MISSING).collect();
         for (k, c) in near.corners().iter().enumerate() {
             assert_eq!(slots[k], cam.project(&p, &r, c).is_some(), "corner {k}");
