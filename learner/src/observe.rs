@@ -4,7 +4,8 @@
 //! computed by `sim::VecEnv` itself. A pixel student's frame is an image embedding: every env's
 //! camera view is rendered (`sim::render_batch`), the batch goes through the frozen encoder once,
 //! and the H-frame window of embeddings (optionally next to the corners: "both") is kept here,
-//! outside the pure simulator, because the encoder is a burn network.
+//! outside the pure simulator, because the encoder is a burn network. The diagnostic "state"
+//! student's windows of privileged states are kept here the same way.
 //!
 //! [`Observer`] is the one place that knows this: rollouts, imitation collection and evaluation
 //! call [`Observer::begin`] on fresh envs and [`Observer::advance`] after every step, then read
