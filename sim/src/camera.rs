@@ -267,17 +267,9 @@ impl Camera {
             }
             for corner in gate.corners() {
                 let pc = r_wc.tr_mul(&(corner - p_wb));
-                let Some((mut u, mut v)) = self.project_camera(&pc) else {
+                let Some((u, v)) = self.detect(&pc, rng, noisy) else {
                     continue;
                 };
-                if noisy {
-                    if rng.bernoulli(self.cfg.dropout) {
-                        continue;
-                    }
-                    let e = self.cfg.noise_px;
-                    u = (u + rng.range(-e, e)).clamp(0.0, w);
-                    v = (v + rng.range(-e, e)).clamp(0.0, h);
-                }
                 let d = Detection { u, v, depth: pc.z };
                 if n < MAX_SLOTS {
                     buf[n] = d;
@@ -324,6 +316,22 @@ impl Camera {
         }
     }
 
+    /// The detector's reading of a camera-frame point, in pixels: `None` when it does not project
+    /// into the image or (with `noisy`) is dropped; otherwise with pixel noise, clamped to the
+    /// image. Draws from `rng` only for points that project, and only when `noisy`.
+    fn detect(&self, pc: &Vector3<f64>, rng: &mut Rng, noisy: bool) -> Option<(f64, f64)> {
+        let (mut u, mut v) = self.project_camera(pc)?;
+        if noisy {
+            if rng.bernoulli(self.cfg.dropout) {
+                return None;
+            }
+            let e = self.cfg.noise_px;
+            u = (u + rng.range(-e, e)).clamp(0.0, self.cfg.width as f64);
+            v = (v + rng.range(-e, e)).clamp(0.0, self.cfg.height as f64);
+        }
+        Some((u, v))
+    }
+
     /// [`CornerOrder::Gate`]: four slots per gate, nearest gate centre first. Does not allocate.
     fn corners_by_gate(
         &self,
@@ -360,17 +368,9 @@ impl Camera {
                 break;
             }
             for (k, corner) in gates[g].corners().iter().enumerate() {
-                let Some((mut u, mut v)) = self.project_camera(&r_wc.tr_mul(&(corner - p_wb))) else {
+                let Some((u, v)) = self.detect(&r_wc.tr_mul(&(corner - p_wb)), rng, noisy) else {
                     continue;
                 };
-                if noisy {
-                    if rng.bernoulli(self.cfg.dropout) {
-                        continue;
-                    }
-                    let e = self.cfg.noise_px;
-                    u = (u + rng.range(-e, e)).clamp(0.0, w);
-                    v = (v + rng.range(-e, e)).clamp(0.0, h);
-                }
                 let at = 2 * (4 * slot_gate + k);
                 out[at] = (u / w) as f32;
                 out[at + 1] = (v / h) as f32;
