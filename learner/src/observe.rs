@@ -5,7 +5,8 @@
 //! camera view is rendered (`sim::render_batch`), the batch goes through the frozen encoder once,
 //! and the H-frame window of embeddings (optionally next to the corners: "both") is kept here,
 //! outside the pure simulator, because the encoder is a burn network. The diagnostic "state"
-//! student's windows of privileged states are kept here the same way.
+//! student's windows of privileged states, and the "corners + action" student's frames (corners
+//! next to the previous action), are kept here the same way.
 //!
 //! [`Observer`] is the one place that knows this: rollouts, imitation collection and evaluation
 //! call [`Observer::begin`] on fresh envs and [`Observer::advance`] after every step, then read
@@ -18,9 +19,13 @@ use std::sync::Arc;
 use policy::FrameEncoder;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use sim::observation::teacher_layout;
 use sim::{BatchScratch, EnvConfig, RenderConfig, Renderer, TEACHER_OBS_DIM, VecEnv, render_batch};
 
 use crate::error::LearnerError;
+
+/// Floats of the previous action in a `CornersAction` frame.
+pub const PREV_ACTION_DIM: usize = teacher_layout::LAST_ACTION.end - teacher_layout::LAST_ACTION.start;
 
 /// What one student frame holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -37,6 +42,10 @@ pub enum ObsMode {
     /// with the corner student's TCN, imitation and fine-tuning, which separates what the camera
     /// input carries from what the learning machinery can do. In-process only.
     State,
+    /// Corners followed by the previous action (4 floats), one TCN stream: what the drone last
+    /// commanded is known on board without any state estimate, and with the camera's history it
+    /// says how the drone is moving. Not the paper's input (an ablation). In-process only.
+    CornersAction,
 }
 
 impl ObsMode {
@@ -51,7 +60,7 @@ impl ObsMode {
     pub fn pad(self) -> f32 {
         match self {
             ObsMode::Pixels | ObsMode::State => 0.0,
-            ObsMode::Corners | ObsMode::Both => -1.0,
+            ObsMode::Corners | ObsMode::Both | ObsMode::CornersAction => -1.0,
         }
     }
 }
@@ -155,6 +164,7 @@ impl StudentObs {
             ObsMode::Pixels => embed,
             ObsMode::Both => env.corner_dim() + embed,
             ObsMode::State => TEACHER_OBS_DIM,
+            ObsMode::CornersAction => env.corner_dim() + PREV_ACTION_DIM,
         }
     }
 
@@ -226,6 +236,8 @@ pub struct Observer {
     pad: f32,
     pixels: Option<Box<PixelState>>,
     own: Option<OwnWindows>,
+    /// `CornersAction`: frames are the corners followed by the previous action.
+    with_action: bool,
 }
 
 impl Observer {
@@ -263,7 +275,8 @@ impl Observer {
                 });
             }
         }
-        Ok(Self { input: input.clone(), history: cfg.history, frame_dim, pad, pixels, own })
+        let with_action = matches!(input, ActorInput::Student(s) if s.mode() == ObsMode::CornersAction);
+        Ok(Self { input: input.clone(), history: cfg.history, frame_dim, pad, pixels, own, with_action })
     }
 
     pub fn input(&self) -> &ActorInput {
@@ -306,6 +319,15 @@ impl Observer {
                         frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
                     }
                     frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
+                }
+            }
+            None if self.with_action => {
+                let (corners, state) = (venv.corner_frames(), venv.teacher_obs());
+                let c = f - PREV_ACTION_DIM;
+                for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
+                    frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
+                    let s = &state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM];
+                    frame[c..].copy_from_slice(&s[teacher_layout::LAST_ACTION]);
                 }
             }
             None => own.frames.copy_from_slice(venv.teacher_obs()),
@@ -438,6 +460,31 @@ mod tests {
         assert_eq!(&o.actor_obs(&venv)[..d], &first[..d], "the older frame moved back");
         assert_eq!(&o.actor_obs(&venv)[2 * d + d..4 * d], &venv.teacher_obs()[d..2 * d]);
         assert_eq!(o.frames(&venv), venv.teacher_obs());
+    }
+
+    /// A corners + action frame is the env's corner frame followed by the action it executed
+    /// last; the window pads with −1 before the first frame.
+    #[test]
+    fn corners_action_frames_append_the_previous_action() {
+        let h = 2;
+        let env = EnvConfig { student_obs: true, history: h, ..EnvConfig::default() };
+        let obs = StudentObs::new(ObsMode::CornersAction, None).unwrap();
+        let f = env.corner_dim() + 4;
+        assert_eq!(obs.streams(&env), [f]);
+        let mut venv = VecEnv::new(&env, 2, 3).unwrap();
+        let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+        o.begin(&venv).unwrap();
+        assert_eq!(&o.actor_obs(&venv)[..f], vec![-1.0; f].as_slice(), "padding before the first frame");
+        assert_eq!(&o.actor_obs(&venv)[f + 32..2 * f], &[0.0; 4], "no action before the first step");
+        let action = [0.5, -0.25, 0.125, -1.0, 0.2, 0.1, -0.3, 0.4];
+        venv.step(&action);
+        o.advance(&venv).unwrap();
+        for i in 0..2 {
+            let frame = &o.frames(&venv)[i * f..(i + 1) * f];
+            assert_eq!(&frame[..32], &venv.corner_frames()[i * 32..(i + 1) * 32], "env {i}");
+            assert_eq!(&frame[32..], &action[i * 4..(i + 1) * 4], "env {i}");
+            assert_eq!(&o.actor_obs(&venv)[i * h * f + f..(i + 1) * h * f], frame, "newest last");
+        }
     }
 
     #[test]

@@ -63,6 +63,8 @@ pub enum ObsArg {
     /// the privileged state through the student's TCN (a diagnostic: what imitation reaches when
     /// the input carries everything)
     State,
+    /// corners and the previous action in one TCN stream (an ablation: not the paper's input)
+    CornersAction,
 }
 
 #[derive(Args, Debug)]
@@ -182,6 +184,7 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
         Some(ObsArg::Pixels) => cfg.set_obs(ObsMode::Pixels),
         Some(ObsArg::Both) => cfg.set_obs(ObsMode::Both),
         Some(ObsArg::State) => cfg.set_obs(ObsMode::State),
+        Some(ObsArg::CornersAction) => cfg.set_obs(ObsMode::CornersAction),
         None => {}
     }
     if let Some(p) = &a.encoder {

@@ -45,6 +45,8 @@ pub struct FinetuneConfig {
     pub anneal_lr: bool,
     /// Log-std the pretrained actor starts fine-tuning with (small, so exploration does not wreck
     /// it; the IL regression never trains the log-std). `scratch` keeps its config's init.
+    /// −3.5 (σ ≈ 0.03): from an SR-100 % student σ 0.1 (−2.3) cut the SR to 6 % within 500k
+    /// samples, σ 0.03 kept it at 100 % (docs/results.md, "Why the corner students do not fly").
     pub init_log_std: f32,
     pub adaptive: AdaptiveConfig,
     pub pirlnav: PirlnavConfig,
@@ -66,7 +68,7 @@ impl Default for FinetuneConfig {
             rollout_steps: 128,
             ppo: PpoConfig { epochs: 5, minibatches: 4, ..PpoConfig::default() },
             anneal_lr: true,
-            init_log_std: -2.3,
+            init_log_std: -3.5,
             adaptive: AdaptiveConfig::default(),
             pirlnav: PirlnavConfig::default(),
             eval: EvalConfig { trials: 16, max_steps: 1500, ..EvalConfig::default() },

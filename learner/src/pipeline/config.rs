@@ -224,6 +224,7 @@ impl PipelineConfig {
             ObsMode::Pixels => vec![embed],
             ObsMode::Both => vec![corners, embed],
             ObsMode::State => vec![sim::TEACHER_OBS_DIM],
+            ObsMode::CornersAction => vec![corners + crate::observe::PREV_ACTION_DIM],
         }
     }
 
