@@ -75,6 +75,16 @@ pub struct EnvArgs {
 pub struct EvalArgs {
     #[arg(long, value_enum, default_value = "scripted")]
     pub pilot: PilotKind,
+    /// a trained policy (`policy.bin`, `student.bin`) to fly instead of the pilot: a teacher on
+    /// the privileged state, or a student over its H frames of `--obs`
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// what a student policy sees (H comes from the policy)
+    #[arg(long, value_enum, default_value = "corners")]
+    pub obs: crate::commands::pipeline::ObsArg,
+    /// the frozen encoder artifact a pixel student was trained with
+    #[arg(long)]
+    pub encoder: Option<PathBuf>,
     #[command(flatten)]
     pub env: EnvArgs,
     /// number of trials (the paper uses 100)

@@ -18,6 +18,21 @@ fn eval_prints_the_metrics_table() {
     assert!(stdout.lines().any(|l| l.starts_with("MGE [m]")), "{stdout}");
 }
 
+/// The shipped robust SplitS teacher flies a lap through `--policy` (an MLP: the privileged state).
+#[test]
+fn eval_flies_a_trained_teacher() {
+    let teacher = concat!(env!("CARGO_MANIFEST_DIR"), "/artifacts/teacher-splits-robust.bin");
+    let out = bootfly(&["eval", "--policy", teacher, "--trials", "4", "--max-laps", "1"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("policy    "), "{stdout}");
+    let sr_line = stdout.lines().find(|l| l.starts_with("SR")).expect("an SR line");
+    assert!(sr_line.contains("100.0%"), "{stdout}");
+    let missing = bootfly(&["eval", "--policy", "/nonexistent/policy.bin", "--trials", "1"]);
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/policy.bin"));
+}
+
 #[test]
 fn malformed_track_file_exits_64_naming_the_key() {
     let dir = std::env::temp_dir().join(format!("bootfly-cli-{}", std::process::id()));
@@ -77,7 +92,7 @@ fn render_writes_png_frames() {
 #[test]
 fn shipped_run_configs_load() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
-    for (name, phases) in [("quick.toml", 1), ("quick-3phase.toml", 3)] {
+    for (name, phases) in [("quick.toml", 1), ("quick-3phase.toml", 3), ("dagger-splits-1M.toml", 1)] {
         let text = std::fs::read_to_string(dir.join(name)).unwrap();
         let cfg = coordinator::RunConfig::from_toml(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(cfg.phases().len(), phases, "{name}");

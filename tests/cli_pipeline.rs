@@ -24,6 +24,18 @@ fn pipeline_writes_a_run_directory_and_resumes_a_finished_run() {
     for f in ["config.toml", "metrics.jsonl", "eval.json", "eval.md", "student.bin", "summary.json"] {
         assert!(out_dir.join(f).is_file(), "{f} missing");
     }
+    // The student it wrote flies under `bootfly eval --policy` (H from the policy, corners by
+    // default); told it sees the state, the widths disagree and eval refuses.
+    let student = out_dir.join("student.bin");
+    let s = student.to_str().unwrap();
+    let ev = bootfly(&["eval", "--policy", s, "--trials", "2", "--max-steps", "60"]);
+    let ev_out = String::from_utf8_lossy(&ev.stdout);
+    assert!(ev.status.success(), "{ev_out}\n{}", String::from_utf8_lossy(&ev.stderr));
+    assert!(ev_out.contains("trials    2 (≤ 10 laps or 60 steps)"), "{ev_out}");
+    assert!(ev_out.lines().any(|l| l.starts_with("SR")), "{ev_out}");
+    let wrong = bootfly(&["eval", "--policy", s, "--obs", "state", "--trials", "2"]);
+    assert!(!wrong.status.success());
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("eval.policy"));
     // The saved config is what a resume reads; the finished run only re-evaluates.
     let again = bootfly(&["pipeline", "--out", o, "--resume", "--quiet"]);
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));

@@ -1,14 +1,43 @@
-//! `bootfly eval`: the paper's evaluation protocol on a pilot.
+//! `bootfly eval`: the paper's evaluation protocol on the scripted pilot or a trained policy.
 
-use sim::{Disturbances, EvalConfig, ScriptedPilot, VecEnv};
+use std::path::Path;
+
+use anyhow::{Context, bail};
+use learner::pipeline::ObsMode;
+use learner::{ActorInput, StudentObs, evaluate_policy};
+use policy::burn::tensor::Device;
+use policy::{NetConfig, Policy};
+use sim::{Disturbances, EnvConfig, EvalConfig, ScriptedPilot, VecEnv};
 
 use crate::cli::{EvalArgs, PilotKind};
 use crate::config_error::ConfigError;
 
 use super::env_setup::resolve_env;
 
+/// What `policy` is fed: the state for an MLP (a teacher); for a TCN student the H frames of
+/// `mode`, with the env's H set to the policy's.
+fn policy_input(
+    policy: &Policy,
+    mode: ObsMode,
+    encoder: Option<&Path>,
+    env: &mut EnvConfig,
+) -> anyhow::Result<ActorInput> {
+    let NetConfig::Tcn { tcn, .. } = &policy.config().net else { return Ok(ActorInput::Teacher) };
+    env.history = tcn.history;
+    let obs = match (mode, encoder) {
+        (ObsMode::Pixels, Some(p)) => {
+            let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+            StudentObs::pixels_from_artifact(&bytes, &Device::flex())?
+        }
+        (ObsMode::Pixels, None) => bail!("--obs pixels needs --encoder (the student's frozen encoder)"),
+        (ObsMode::Both, _) => bail!("--obs both is evaluated by `bootfly pipeline`, not here"),
+        (m, _) => StudentObs::new(m, None)?,
+    };
+    Ok(ActorInput::Student(obs))
+}
+
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
-    let (env_cfg, track) = resolve_env(&a.env)?;
+    let (mut env_cfg, track) = resolve_env(&a.env)?;
     let eval = EvalConfig {
         trials: a.trials,
         max_laps: a.max_laps,
@@ -22,8 +51,15 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     };
     sim::eval_env_config(&env_cfg, &eval).validate().map_err(ConfigError::from)?;
     let start = std::time::Instant::now();
-    let report = match a.pilot {
-        PilotKind::Scripted => {
+    let report = match (&a.policy, a.pilot) {
+        (Some(p), _) => {
+            let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
+            let policy = Policy::from_bytes(&bytes, &Device::flex())
+                .with_context(|| format!("{} is not a policy", p.display()))?;
+            let input = policy_input(&policy, a.obs.into(), a.encoder.as_deref(), &mut env_cfg)?;
+            evaluate_policy(&policy, input, &env_cfg, track.clone(), &eval)?
+        }
+        (None, PilotKind::Scripted) => {
             let pilot = ScriptedPilot::default();
             sim::evaluate(&env_cfg, track.clone(), &eval, &mut |v: &VecEnv, out: &mut [f32]| {
                 pilot.act_batch(v, out)
@@ -34,7 +70,10 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         sim::AeroModel::Nominal => "nominal",
         sim::AeroModel::Realistic(_) => "realistic",
     };
-    println!("pilot     {:?}", a.pilot);
+    match &a.policy {
+        Some(p) => println!("policy    {}", p.display()),
+        None => println!("pilot     {:?}", a.pilot),
+    }
     println!("track     {} ({} gates, lap ≈ {:.1} m)", track.name, track.gates.len(), track.lap_length());
     println!("mode      {mode}, TWR {:.2}", sim::Vehicle::new(env_cfg.vehicle.clone())?.thrust_to_weight());
     println!("trials    {} (≤ {} laps or {} steps)", report.trials, eval.max_laps, eval.max_steps);

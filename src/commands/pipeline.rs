@@ -67,6 +67,18 @@ pub enum ObsArg {
     CornersAction,
 }
 
+impl From<ObsArg> for ObsMode {
+    fn from(o: ObsArg) -> Self {
+        match o {
+            ObsArg::Corners => ObsMode::Corners,
+            ObsArg::Pixels => ObsMode::Pixels,
+            ObsArg::Both => ObsMode::Both,
+            ObsArg::State => ObsMode::State,
+            ObsArg::CornersAction => ObsMode::CornersAction,
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct PipelineArgs {
     /// budget preset the flags below modify
@@ -179,13 +191,8 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
     if let Some(t) = &a.track {
         cfg.env.track = t.clone();
     }
-    match a.obs {
-        Some(ObsArg::Corners) => cfg.set_obs(ObsMode::Corners),
-        Some(ObsArg::Pixels) => cfg.set_obs(ObsMode::Pixels),
-        Some(ObsArg::Both) => cfg.set_obs(ObsMode::Both),
-        Some(ObsArg::State) => cfg.set_obs(ObsMode::State),
-        Some(ObsArg::CornersAction) => cfg.set_obs(ObsMode::CornersAction),
-        None => {}
+    if let Some(o) = a.obs {
+        cfg.set_obs(o.into());
     }
     if let Some(p) = &a.encoder {
         cfg.pixels.encoder = Some(p.clone());

@@ -27,7 +27,7 @@ impl LinearThenConstant {
 /// step: β_0 = `initial` (1: the first round is pure teacher data, i.e. BC), then
 /// β_i = `initial` · `decay`^i, floored at `min` (Ross et al. 2011 suggest β_i = p^(i−1)).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct BetaSchedule {
     pub initial: f64,
     pub decay: f64,
@@ -78,5 +78,13 @@ mod tests {
         assert_eq!(BetaSchedule { min: 0.2, ..b }.beta(5), 0.2);
         assert!((0..10).all(|r| BetaSchedule::TEACHER_ONLY.beta(r) == 1.0));
         assert!(!BetaSchedule { decay: 1.5, ..b }.is_valid());
+    }
+
+    /// A config may name only the field it changes; the others keep their defaults.
+    #[test]
+    fn a_partial_beta_table_keeps_the_other_defaults() {
+        let b: BetaSchedule = toml::from_str("decay = 0.8").unwrap();
+        assert_eq!(b, BetaSchedule { decay: 0.8, ..BetaSchedule::default() });
+        assert!(toml::from_str::<BetaSchedule>("deacy = 0.8").is_err(), "unknown keys are still refused");
     }
 }
