@@ -157,11 +157,6 @@ impl PipelineConfig {
             eval: EvalConfig::default(),
         };
         cfg.il.method = method.il().unwrap_or_default();
-        // One gradient thread in PPO: `ppo::minibatch` runs its row shards on one shared set of
-        // autodiff leaves, which burn 0.22 can deadlock on (see `imitation::parallel`); two
-        // threads are safe again once each shard builds its graph on its own parameter copy.
-        cfg.teacher.train.ppo.threads = 1;
-        cfg.rl.ppo.threads = 1;
         cfg
     }
 
@@ -184,7 +179,7 @@ impl PipelineConfig {
         cfg.rl.total_steps = 200_000;
         cfg.rl.num_envs = 32;
         cfg.rl.rollout_steps = 128;
-        cfg.rl.ppo = PpoConfig { epochs: 3, minibatches: 4, threads: 1, ..PpoConfig::default() };
+        cfg.rl.ppo = PpoConfig { epochs: 3, minibatches: 4, ..PpoConfig::default() };
         cfg.rl.adaptive.interval = 5;
         cfg.rl.eval = EvalConfig { trials: 8, max_steps: 600, ..EvalConfig::default() };
         cfg.rl.eval_every = 5;
