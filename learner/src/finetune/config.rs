@@ -46,7 +46,7 @@ pub struct FinetuneConfig {
     /// Log-std the pretrained actor starts fine-tuning with (small, so exploration does not wreck
     /// it; the IL regression never trains the log-std). `scratch` keeps its config's init.
     /// −3.5 (σ ≈ 0.03): from an SR-100 % student σ 0.1 (−2.3) cut the SR to 6 % within 500k
-    /// samples, σ 0.03 kept it at 100 % (docs/results.md, "Why the corner students do not fly").
+    /// samples, σ 0.03 kept it at 100 % (docs/results.md, "Fine-tuning noise, the previous action, …").
     pub init_log_std: f32,
     pub adaptive: AdaptiveConfig,
     pub pirlnav: PirlnavConfig,
