@@ -11,6 +11,7 @@
 
 use policy::Policy;
 use policy::burn::tensor::Device;
+use sim::vehicle::GRAVITY;
 use sim::{ActionNoise, EnvConfig, EpisodeStats, Rng, Track, VecEnv};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -46,8 +47,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         *x = (*x + (sigma * rng.normal()) as f32).clamp(-1.0, 1.0);
                     }
                 } else if rng.bernoulli(p) {
-                    // Hover: collective = g, zero rates.
-                    let hover = 2.0 * 9.81 / venv.envs()[0].vehicle().collective_max - 1.0;
+                    // Hover: collective = g, zero rates (`sim::Command::to_action`'s collective map).
+                    let hover = 2.0 * GRAVITY / venv.envs()[0].vehicle().collective_max - 1.0;
                     a.copy_from_slice(&[hover as f32, 0.0, 0.0, 0.0]);
                 }
             }
