@@ -36,6 +36,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("hover 20% of steps", clean.clone(), 0.2, -1.0),
     ] {
         let mut venv = VecEnv::with_track(&env, track.clone(), n, 1)?;
+        // Hover: collective = g, zero rates (`sim::Command::to_action`'s collective map).
+        let hover = [(2.0 * GRAVITY / venv.envs()[0].vehicle().collective_max - 1.0) as f32, 0.0, 0.0, 0.0];
         let mut rng = Rng::new(3);
         let mut act = vec![0.0f32; n * 4];
         let mut eps: Vec<EpisodeStats> = Vec::new();
@@ -47,9 +49,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         *x = (*x + (sigma * rng.normal()) as f32).clamp(-1.0, 1.0);
                     }
                 } else if rng.bernoulli(p) {
-                    // Hover: collective = g, zero rates (`sim::Command::to_action`'s collective map).
-                    let hover = 2.0 * GRAVITY / venv.envs()[0].vehicle().collective_max - 1.0;
-                    a.copy_from_slice(&[hover as f32, 0.0, 0.0, 0.0]);
+                    a.copy_from_slice(&hover);
                 }
             }
             venv.step(&act);

@@ -236,8 +236,6 @@ pub struct Observer {
     pad: f32,
     pixels: Option<Box<PixelState>>,
     own: Option<OwnWindows>,
-    /// `CornersAction`: frames are the corners followed by the previous action.
-    with_action: bool,
 }
 
 impl Observer {
@@ -275,8 +273,7 @@ impl Observer {
                 });
             }
         }
-        let with_action = matches!(input, ActorInput::Student(s) if s.mode() == ObsMode::CornersAction);
-        Ok(Self { input: input.clone(), history: cfg.history, frame_dim, pad, pixels, own, with_action })
+        Ok(Self { input: input.clone(), history: cfg.history, frame_dim, pad, pixels, own })
     }
 
     pub fn input(&self) -> &ActorInput {
@@ -321,7 +318,7 @@ impl Observer {
                     frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
                 }
             }
-            None if self.with_action => {
+            None if matches!(&self.input, ActorInput::Student(s) if s.mode() == ObsMode::CornersAction) => {
                 let (corners, state) = (venv.corner_frames(), venv.teacher_obs());
                 let c = f - PREV_ACTION_DIM;
                 for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
