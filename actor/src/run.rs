@@ -18,10 +18,12 @@ use proto::v1::{
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tonic::Code;
+use transport::ingest::NOT_COLLECTING_KEY;
 use transport::{AuthChannel, AuthToken, ClientConfig};
 
 use crate::backoff::Backoff;
 use crate::error::ActorError;
+use crate::hold::Hold;
 use crate::rollout::{Snapshot, Worker};
 
 /// How to reach the coordinator, and who this actor is.
@@ -243,6 +245,9 @@ async fn serve_assignment(
     let mut worker = Some(Worker::new(reg.actor_id, &assignment)?);
     let mut in_flight: Option<JoinHandle<SendResult>> = None;
     let mut backoff = Backoff::new(Duration::from_millis(50), Duration::from_secs(2), reg.actor_id);
+    let mut hold = Hold::new(Duration::from_secs(1), Duration::from_secs(8));
+    // The policy of the batch in flight, for the hold when the learner refuses it.
+    let mut in_flight_policy = None;
     loop {
         match shared.signal.load(Ordering::Acquire) {
             STOP => return Ok(true),
@@ -266,7 +271,12 @@ async fn serve_assignment(
             let _ = tokio::time::timeout(Duration::from_millis(200), prx.changed()).await;
             continue;
         };
+        if let Some(left) = hold.remaining(&snap.policy, Instant::now()) {
+            let _ = tokio::time::timeout(left.min(Duration::from_millis(200)), prx.changed()).await;
+            continue;
+        }
         shared.policy_version.store(snap.version, Ordering::Relaxed);
+        let policy = snap.policy.clone();
         let mut w = worker.take().expect("worker is put back after every rollout");
         let (w, batch) = tokio::task::spawn_blocking(move || {
             let b = w.rollout(&snap);
@@ -278,9 +288,15 @@ async fn serve_assignment(
         let batch = batch?;
         let samples = batch.samples() as u64;
         if let Some(prev) = in_flight.take() {
-            handle_send(prev.await, &mut backoff).await;
+            let sent_with = in_flight_policy.take().expect("set with in_flight");
+            match handle_send(prev.await, &mut backoff).await {
+                Answer::NotCollecting => hold.refused(&sent_with, Instant::now()),
+                Answer::Accepted => hold.accepted(),
+                Answer::Other => {}
+            }
         }
         in_flight = Some(spawn_send(sender.clone(), batch));
+        in_flight_policy = Some(policy);
         shared.batches_sent.fetch_add(1, Ordering::Relaxed);
         shared.samples_sent.fetch_add(samples, Ordering::Relaxed);
         summary.batches_sent += 1;
@@ -288,27 +304,48 @@ async fn serve_assignment(
     }
 }
 
-/// Learner answers that need the actor to wait: UNAVAILABLE (budget reached, restarting) backs
-/// off; FAILED_PRECONDITION (a restarted learner is behind this policy) backs off while the
-/// policy watch reconnects and delivers the learner's current version; INVALID_ARGUMENT is
-/// logged (the batch is lost, nothing was counted).
-async fn handle_send(r: Result<SendResult, tokio::task::JoinError>, backoff: &mut Backoff) {
-    match r {
-        Ok(Ok(_)) => backoff.reset(),
-        Ok(Err(s)) => match s.code() {
-            Code::FailedPrecondition => {
-                tracing::info!(message = s.message(), "learner is behind this policy; refetching");
-                tokio::time::sleep(backoff.next_delay()).await;
-            }
-            Code::InvalidArgument => tracing::warn!(message = s.message(), "learner rejected a batch"),
-            code => {
-                let d = backoff.next_delay();
-                tracing::debug!(?code, message = s.message(), retry_in = ?d, "send failed");
-                tokio::time::sleep(d).await;
-            }
-        },
-        Err(e) => tracing::warn!(error = %e, "send task failed"),
+/// What the learner's answer to one batch means for the next rollout.
+enum Answer {
+    Accepted,
+    /// The learner's sink is not collecting: hold (see [`Hold`]).
+    NotCollecting,
+    Other,
+}
+
+/// Learner answers that need the actor to wait: UNAVAILABLE from a sink that is not collecting
+/// holds the next rollout; other UNAVAILABLEs (learner restarting, unreachable) back off;
+/// FAILED_PRECONDITION (a restarted learner is behind this policy) backs off while the policy
+/// watch reconnects and delivers the learner's current version; INVALID_ARGUMENT is logged (the
+/// batch is lost, nothing was counted).
+async fn handle_send(r: Result<SendResult, tokio::task::JoinError>, backoff: &mut Backoff) -> Answer {
+    let s = match r {
+        Ok(Ok(_)) => {
+            backoff.reset();
+            return Answer::Accepted;
+        }
+        Ok(Err(s)) => s,
+        Err(e) => {
+            tracing::warn!(error = %e, "send task failed");
+            return Answer::Other;
+        }
+    };
+    match s.code() {
+        Code::Unavailable if s.metadata().contains_key(NOT_COLLECTING_KEY) => {
+            tracing::debug!(message = s.message(), "learner is not collecting; holding");
+            return Answer::NotCollecting;
+        }
+        Code::FailedPrecondition => {
+            tracing::info!(message = s.message(), "learner is behind this policy; refetching");
+            tokio::time::sleep(backoff.next_delay()).await;
+        }
+        Code::InvalidArgument => tracing::warn!(message = s.message(), "learner rejected a batch"),
+        code => {
+            let d = backoff.next_delay();
+            tracing::debug!(?code, message = s.message(), retry_in = ?d, "send failed");
+            tokio::time::sleep(d).await;
+        }
     }
+    Answer::Other
 }
 
 struct AbortOnDrop(Vec<JoinHandle<()>>);

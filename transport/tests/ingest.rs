@@ -15,7 +15,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::watch;
 use tokio_stream::wrappers::ReceiverStream;
 use tonic::Code;
-use transport::ingest::{ACCEPTED_BATCHES_KEY, IngestConfig, StreamEnd};
+use transport::ingest::{ACCEPTED_BATCHES_KEY, IngestConfig, NOT_COLLECTING_KEY, StreamEnd};
 use transport::{ClientConfig, ServerConfig};
 
 const T: Duration = Duration::from_secs(10);
@@ -62,6 +62,35 @@ async fn a_nan_batch_is_invalid_argument_counted_and_never_reaches_the_sink() {
     assert_eq!(ok.accepted_batches, 1);
     let streams = s.ingest.stats().streams.unwrap();
     assert_eq!((streams.rejected, streams.completed), (1, 1));
+}
+
+/// A sink that stops collecting answers UNAVAILABLE marked `bootfly-not-collecting` (actors hold
+/// their next rollout on it), which a transport failure never carries; the batch counts as a sink
+/// rejection, not as accepted.
+#[tokio::test]
+async fn a_closed_sink_is_unavailable_and_marked_not_collecting() {
+    let mut s = TestServer::default().await;
+    let mut client = s.client().await;
+    // Dropping the receiver closes the sink's channel: the learner has stopped taking batches.
+    drop(std::mem::replace(&mut s.batches, tokio::sync::mpsc::channel(1).1));
+    let err = client.stream_transitions(tokio_stream::iter([batch(0, 0)])).await.unwrap_err();
+    assert_eq!(err.code(), Code::Unavailable, "{}", err.message());
+    assert_eq!(err.metadata().get(NOT_COLLECTING_KEY).unwrap(), "1");
+    assert_eq!(rejected(&s, RejectReason::Sink), 1);
+    assert_eq!(s.ingest.stats().accepted_batches, 0);
+
+    // An unreachable learner is UNAVAILABLE too, but from the transport: no marker.
+    let addr = s.addr;
+    drop(client);
+    s.stop().await.unwrap();
+    let channel =
+        transport::client::connect_lazy(&format!("http://{addr}"), &ClientConfig::default(), None).unwrap();
+    let err = TransitionServiceClient::new(channel)
+        .stream_transitions(tokio_stream::iter([batch(1, 0)]))
+        .await
+        .unwrap_err();
+    assert_eq!(err.code(), Code::Unavailable, "{}", err.message());
+    assert!(err.metadata().get(NOT_COLLECTING_KEY).is_none());
 }
 
 #[tokio::test]

@@ -3,7 +3,8 @@
 //!
 //! Stream semantics (also in `transitions.proto`): a stale batch, or a repeat of a seq already
 //! accepted from the same actor and assignment, is dropped and counted, and the stream goes on; the first invalid batch ends the call with INVALID_ARGUMENT (FAILED_PRECONDITION for a
-//! version the learner has not published, UNAVAILABLE when the sink is closing). Ending the call
+//! version the learner has not published, UNAVAILABLE when the sink is not collecting, marked
+//! with `bootfly-not-collecting` metadata so an actor can tell it from a transport failure). Ending the call
 //! rather than skipping the batch is deliberate: an actor that produced one bad batch (a policy
 //! that diverged to NaN, a build with other dims) will produce more, so it should stop, log the
 //! message, and start over from a fresh policy. What was accepted before stays accepted; the
@@ -28,6 +29,10 @@ use tonic::{Code, Request, Response, Status, Streaming};
 /// Metadata keys on a stream's error status: what the stream had accepted before it ended.
 pub const ACCEPTED_BATCHES_KEY: &str = "bootfly-accepted-batches";
 pub const ACCEPTED_SAMPLES_KEY: &str = "bootfly-accepted-samples";
+/// Metadata key on an UNAVAILABLE that the learner's sink gave (it is not collecting now: between
+/// DAgger rounds or phases, or its budget is reached), as opposed to a transport failure: the
+/// server is up, so an actor should wait for the next policy rather than roll out again.
+pub const NOT_COLLECTING_KEY: &str = "bootfly-not-collecting";
 
 /// Generic over the sink so the learner plugs in its buffer; clones share sink and counters.
 pub struct IngestService<S> {
@@ -123,7 +128,11 @@ impl<S: BatchSink> IngestService<S> {
                 let msg = format!("batch seq {seq} from actor {actor} refused by the learner: {r}");
                 Err(match r {
                     SinkRejection::Mismatch(_) => Status::invalid_argument(msg),
-                    SinkRejection::Unavailable(_) => Status::unavailable(msg),
+                    SinkRejection::Unavailable(_) => {
+                        let mut s = Status::unavailable(msg);
+                        s.metadata_mut().insert(NOT_COLLECTING_KEY, "1".parse().expect("ascii"));
+                        s
+                    }
                 })
             }
         }

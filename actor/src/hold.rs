@@ -1,0 +1,94 @@
+//! When the learner says it is not collecting (its sink is closed: it trains a DAgger round, is
+//! between phases, or its budget is reached), another rollout with the same policy would only be
+//! refused too — and on two cores it takes CPU from the learner's training. The actor holds until
+//! the policy watch delivers a snapshot (a new version, or the same one again after a learner
+//! restart) or the hold times out, whichever is first. The timeout doubles from `initial` to `max`
+//! while refusals repeat, so an actor whose learner resumed a round without publishing a new
+//! snapshot still probes it within `max`.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use policy::Policy;
+
+/// The hold's state: which delivered snapshot was refused, and until when to wait.
+#[derive(Debug)]
+pub struct Hold {
+    initial: Duration,
+    max: Duration,
+    next: Duration,
+    /// The refused snapshot's policy (each delivery decodes a new `Arc`) and the deadline.
+    active: Option<(Arc<Policy>, Instant)>,
+}
+
+impl Hold {
+    pub fn new(initial: Duration, max: Duration) -> Self {
+        Self { initial, max, next: initial, active: None }
+    }
+
+    /// The learner refused a batch rolled out with `policy`: hold from `now`.
+    pub fn refused(&mut self, policy: &Arc<Policy>, now: Instant) {
+        self.active = Some((policy.clone(), now + self.next));
+        self.next = (self.next * 2).min(self.max);
+    }
+
+    /// The learner took a batch: the next refusal holds for `initial` again.
+    pub fn accepted(&mut self) {
+        self.next = self.initial;
+        self.active = None;
+    }
+
+    /// How much longer to wait before rolling out with `current`, or `None` to roll out now
+    /// (`current` is a newer delivery than the refused one, or the deadline passed).
+    pub fn remaining(&mut self, current: &Arc<Policy>, now: Instant) -> Option<Duration> {
+        let (refused, until) = self.active.as_ref()?;
+        if !Arc::ptr_eq(refused, current) || now >= *until {
+            self.active = None;
+            return None;
+        }
+        Some(*until - now)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use policy::ActorConfig;
+    use policy::burn::tensor::Device;
+
+    fn policy(seed: u64) -> Arc<Policy> {
+        Arc::new(Policy::new(&ActorConfig::teacher(8), seed, &Device::flex()).unwrap())
+    }
+
+    #[test]
+    fn holds_the_refused_snapshot_until_a_new_delivery_or_the_deadline() {
+        let (a, b) = (policy(1), policy(2));
+        let t0 = Instant::now();
+        let mut h = Hold::new(Duration::from_secs(1), Duration::from_secs(4));
+        assert_eq!(h.remaining(&a, t0), None, "nothing refused yet");
+        h.refused(&a, t0);
+        assert_eq!(h.remaining(&a, t0 + Duration::from_millis(300)), Some(Duration::from_millis(700)));
+        // A new delivery (even of the same version: another Arc) ends the hold at once.
+        assert_eq!(h.remaining(&b, t0 + Duration::from_millis(300)), None);
+        assert_eq!(h.remaining(&a, t0 + Duration::from_millis(300)), None, "the hold is over");
+        h.refused(&a, t0);
+        assert_eq!(h.remaining(&a, t0 + Duration::from_secs(2)), None, "the deadline passed");
+    }
+
+    #[test]
+    fn repeated_refusals_double_the_hold_up_to_max_and_an_accept_resets_it() {
+        let a = policy(1);
+        let t0 = Instant::now();
+        let mut h = Hold::new(Duration::from_secs(1), Duration::from_secs(4));
+        let mut holds = Vec::new();
+        for _ in 0..4 {
+            h.refused(&a, t0);
+            holds.push(h.remaining(&a, t0).unwrap().as_secs());
+        }
+        assert_eq!(holds, [1, 2, 4, 4]);
+        h.accepted();
+        assert_eq!(h.remaining(&a, t0), None);
+        h.refused(&a, t0);
+        assert_eq!(h.remaining(&a, t0), Some(Duration::from_secs(1)));
+    }
+}
