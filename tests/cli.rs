@@ -92,7 +92,12 @@ fn render_writes_png_frames() {
 #[test]
 fn shipped_run_configs_load() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
-    for (name, phases) in [("quick.toml", 1), ("quick-3phase.toml", 3), ("dagger-splits-1M.toml", 1)] {
+    for (name, phases) in [
+        ("quick.toml", 1),
+        ("quick-3phase.toml", 3),
+        ("dagger-splits-1M.toml", 1),
+        ("paper-splits-ours.toml", 2),
+    ] {
         let text = std::fs::read_to_string(dir.join(name)).unwrap();
         let cfg = coordinator::RunConfig::from_toml(&text).unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_eq!(cfg.phases().len(), phases, "{name}");

@@ -27,6 +27,9 @@ use crate::error::LearnerError;
 /// Floats of the previous action in a `CornersAction` frame.
 pub const PREV_ACTION_DIM: usize = teacher_layout::LAST_ACTION.end - teacher_layout::LAST_ACTION.start;
 
+/// Floats of the privileged motion (world velocity, body rates) in a `CornersVelocity` frame.
+pub const MOTION_DIM: usize = teacher_layout::BODY_RATES.end - teacher_layout::VELOCITY.start;
+
 /// What one student frame holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -46,6 +49,10 @@ pub enum ObsMode {
     /// commanded is known on board without any state estimate, and with the camera's history it
     /// says how the drone is moving. Not the paper's input (an ablation). In-process only.
     CornersAction,
+    /// Corners followed by the privileged velocity and body rates (6 floats), one TCN stream: a
+    /// diagnostic that hands the student what it would otherwise have to infer from how the
+    /// corners move, leaving only the pose to infer from them. In-process only.
+    CornersVelocity,
 }
 
 impl ObsMode {
@@ -60,7 +67,7 @@ impl ObsMode {
     pub fn pad(self) -> f32 {
         match self {
             ObsMode::Pixels | ObsMode::State => 0.0,
-            ObsMode::Corners | ObsMode::Both | ObsMode::CornersAction => -1.0,
+            ObsMode::Corners | ObsMode::Both | ObsMode::CornersAction | ObsMode::CornersVelocity => -1.0,
         }
     }
 }
@@ -165,6 +172,7 @@ impl StudentObs {
             ObsMode::Both => env.corner_dim() + embed,
             ObsMode::State => TEACHER_OBS_DIM,
             ObsMode::CornersAction => env.corner_dim() + PREV_ACTION_DIM,
+            ObsMode::CornersVelocity => env.corner_dim() + MOTION_DIM,
         }
     }
 
@@ -300,8 +308,21 @@ impl Observer {
         self.refresh(venv, false)
     }
 
+    /// The part of the privileged state a corner frame carries after its corners (the
+    /// `CornersAction` / `CornersVelocity` ablations), or `None`.
+    fn appended_state(&self) -> Option<std::ops::Range<usize>> {
+        match &self.input {
+            ActorInput::Student(s) if s.mode() == ObsMode::CornersAction => Some(teacher_layout::LAST_ACTION),
+            ActorInput::Student(s) if s.mode() == ObsMode::CornersVelocity => {
+                Some(teacher_layout::VELOCITY.start..teacher_layout::BODY_RATES.end)
+            }
+            _ => None,
+        }
+    }
+
     /// `all_fresh`: every env starts a window; otherwise those `venv` reports as just ended.
     fn refresh(&mut self, venv: &VecEnv, all_fresh: bool) -> Result<(), LearnerError> {
+        let extra = self.appended_state();
         let Some(own) = self.own.as_mut() else { return Ok(()) };
         let (f, h, pad) = (self.frame_dim, self.history, self.pad);
         match self.pixels.as_deref_mut() {
@@ -318,13 +339,13 @@ impl Observer {
                     frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
                 }
             }
-            None if matches!(&self.input, ActorInput::Student(s) if s.mode() == ObsMode::CornersAction) => {
+            None if let Some(extra) = extra => {
                 let (corners, state) = (venv.corner_frames(), venv.teacher_obs());
-                let c = f - PREV_ACTION_DIM;
+                let c = f - extra.len();
                 for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
                     frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
                     let s = &state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM];
-                    frame[c..].copy_from_slice(&s[teacher_layout::LAST_ACTION]);
+                    frame[c..].copy_from_slice(&s[extra.clone()]);
                 }
             }
             None => own.frames.copy_from_slice(venv.teacher_obs()),
@@ -481,6 +502,31 @@ mod tests {
             assert_eq!(&frame[..32], &venv.corner_frames()[i * 32..(i + 1) * 32], "env {i}");
             assert_eq!(&frame[32..], &action[i * 4..(i + 1) * 4], "env {i}");
             assert_eq!(&o.actor_obs(&venv)[i * h * f + f..(i + 1) * h * f], frame, "newest last");
+        }
+    }
+
+    /// A corners + motion frame is the env's corner frame followed by the privileged velocity
+    /// and body rates of the same state.
+    #[test]
+    fn corners_velocity_frames_append_the_motion() {
+        let env = EnvConfig { student_obs: true, history: 2, ..EnvConfig::default() };
+        let obs = StudentObs::new(ObsMode::CornersVelocity, None).unwrap();
+        let f = env.corner_dim() + MOTION_DIM;
+        assert_eq!((MOTION_DIM, obs.streams(&env)), (6, vec![f]));
+        let mut venv = VecEnv::new(&env, 2, 3).unwrap();
+        let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+        o.begin(&venv).unwrap();
+        for _ in 0..3 {
+            venv.step(&[0.5, -0.25, 0.125, -1.0, 0.2, 0.1, -0.3, 0.4]);
+            o.advance(&venv).unwrap();
+        }
+        for i in 0..2 {
+            let frame = &o.frames(&venv)[i * f..(i + 1) * f];
+            let state = &venv.teacher_obs()[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM];
+            assert_eq!(&frame[..32], &venv.corner_frames()[i * 32..(i + 1) * 32], "env {i}");
+            assert_eq!(&frame[32..35], &state[teacher_layout::VELOCITY], "env {i}");
+            assert_eq!(&frame[35..], &state[teacher_layout::BODY_RATES], "env {i}");
+            assert!(frame[32..].iter().any(|&x| x != 0.0), "the drone moves after three steps");
         }
     }
 

@@ -65,6 +65,9 @@ pub enum ObsArg {
     State,
     /// corners and the previous action in one TCN stream (an ablation: not the paper's input)
     CornersAction,
+    /// corners and the privileged velocity and body rates in one TCN stream (a diagnostic: what
+    /// the corner student reaches when it need not infer its motion)
+    CornersVelocity,
 }
 
 impl From<ObsArg> for ObsMode {
@@ -75,6 +78,7 @@ impl From<ObsArg> for ObsMode {
             ObsArg::Both => ObsMode::Both,
             ObsArg::State => ObsMode::State,
             ObsArg::CornersAction => ObsMode::CornersAction,
+            ObsArg::CornersVelocity => ObsMode::CornersVelocity,
         }
     }
 }

@@ -220,6 +220,7 @@ impl PipelineConfig {
             ObsMode::Both => vec![corners, embed],
             ObsMode::State => vec![sim::TEACHER_OBS_DIM],
             ObsMode::CornersAction => vec![corners + crate::observe::PREV_ACTION_DIM],
+            ObsMode::CornersVelocity => vec![corners + crate::observe::MOTION_DIM],
         }
     }
 
