@@ -30,6 +30,9 @@ pub const PREV_ACTION_DIM: usize = teacher_layout::LAST_ACTION.end - teacher_lay
 /// Floats of the privileged motion (world velocity, body rates) in a `CornersVelocity` frame.
 pub const MOTION_DIM: usize = teacher_layout::BODY_RATES.end - teacher_layout::VELOCITY.start;
 
+/// Floats of the privileged attitude and motion in a `CornersOdometry` frame.
+pub const ODOMETRY_DIM: usize = teacher_layout::BODY_RATES.end - teacher_layout::ROTATION.start;
+
 /// What one student frame holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -53,6 +56,10 @@ pub enum ObsMode {
     /// diagnostic that hands the student what it would otherwise have to infer from how the
     /// corners move, leaving only the pose to infer from them. In-process only.
     CornersVelocity,
+    /// Corners followed by the privileged attitude (the rotation's first two columns), velocity
+    /// and body rates (12 floats): a diagnostic that leaves only where the drone is relative to
+    /// the gates to infer from the corners. In-process only.
+    CornersOdometry,
 }
 
 impl ObsMode {
@@ -67,7 +74,11 @@ impl ObsMode {
     pub fn pad(self) -> f32 {
         match self {
             ObsMode::Pixels | ObsMode::State => 0.0,
-            ObsMode::Corners | ObsMode::Both | ObsMode::CornersAction | ObsMode::CornersVelocity => -1.0,
+            ObsMode::Corners
+            | ObsMode::Both
+            | ObsMode::CornersAction
+            | ObsMode::CornersVelocity
+            | ObsMode::CornersOdometry => -1.0,
         }
     }
 }
@@ -173,6 +184,7 @@ impl StudentObs {
             ObsMode::State => TEACHER_OBS_DIM,
             ObsMode::CornersAction => env.corner_dim() + PREV_ACTION_DIM,
             ObsMode::CornersVelocity => env.corner_dim() + MOTION_DIM,
+            ObsMode::CornersOdometry => env.corner_dim() + ODOMETRY_DIM,
         }
     }
 
@@ -315,6 +327,9 @@ impl Observer {
             ActorInput::Student(s) if s.mode() == ObsMode::CornersAction => Some(teacher_layout::LAST_ACTION),
             ActorInput::Student(s) if s.mode() == ObsMode::CornersVelocity => {
                 Some(teacher_layout::VELOCITY.start..teacher_layout::BODY_RATES.end)
+            }
+            ActorInput::Student(s) if s.mode() == ObsMode::CornersOdometry => {
+                Some(teacher_layout::ROTATION.start..teacher_layout::BODY_RATES.end)
             }
             _ => None,
         }
@@ -506,9 +521,9 @@ mod tests {
     }
 
     /// A corners + motion frame is the env's corner frame followed by the privileged velocity
-    /// and body rates of the same state.
+    /// and body rates of the same state; a corners + odometry frame puts the attitude before them.
     #[test]
-    fn corners_velocity_frames_append_the_motion() {
+    fn corners_velocity_and_odometry_frames_append_the_privileged_motion() {
         let env = EnvConfig { student_obs: true, history: 2, ..EnvConfig::default() };
         let obs = StudentObs::new(ObsMode::CornersVelocity, None).unwrap();
         let f = env.corner_dim() + MOTION_DIM;
@@ -528,6 +543,17 @@ mod tests {
             assert_eq!(&frame[35..], &state[teacher_layout::BODY_RATES], "env {i}");
             assert!(frame[32..].iter().any(|&x| x != 0.0), "the drone moves after three steps");
         }
+        let obs = StudentObs::new(ObsMode::CornersOdometry, None).unwrap();
+        let f = env.corner_dim() + ODOMETRY_DIM;
+        assert_eq!((ODOMETRY_DIM, obs.streams(&env)), (12, vec![f]));
+        let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+        o.begin(&venv).unwrap();
+        let state = &venv.teacher_obs()[..TEACHER_OBS_DIM];
+        assert_eq!(&o.frames(&venv)[32..38], &state[teacher_layout::ROTATION], "attitude first");
+        assert_eq!(
+            &o.frames(&venv)[38..f],
+            &state[teacher_layout::VELOCITY.start..teacher_layout::BODY_RATES.end]
+        );
     }
 
     #[test]

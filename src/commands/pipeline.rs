@@ -68,6 +68,9 @@ pub enum ObsArg {
     /// corners and the privileged velocity and body rates in one TCN stream (a diagnostic: what
     /// the corner student reaches when it need not infer its motion)
     CornersVelocity,
+    /// corners and the privileged attitude, velocity and body rates in one TCN stream (a
+    /// diagnostic: what is left when only the position relative to the gates must be inferred)
+    CornersOdometry,
 }
 
 impl From<ObsArg> for ObsMode {
@@ -79,6 +82,7 @@ impl From<ObsArg> for ObsMode {
             ObsArg::State => ObsMode::State,
             ObsArg::CornersAction => ObsMode::CornersAction,
             ObsArg::CornersVelocity => ObsMode::CornersVelocity,
+            ObsArg::CornersOdometry => ObsMode::CornersOdometry,
         }
     }
 }

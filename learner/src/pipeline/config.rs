@@ -221,6 +221,7 @@ impl PipelineConfig {
             ObsMode::State => vec![sim::TEACHER_OBS_DIM],
             ObsMode::CornersAction => vec![corners + crate::observe::PREV_ACTION_DIM],
             ObsMode::CornersVelocity => vec![corners + crate::observe::MOTION_DIM],
+            ObsMode::CornersOdometry => vec![corners + crate::observe::ODOMETRY_DIM],
         }
     }
 
