@@ -321,7 +321,7 @@ impl Observer {
     }
 
     /// The part of the privileged state a corner frame carries after its corners (the
-    /// `CornersAction` / `CornersVelocity` ablations), or `None`.
+    /// `CornersAction` ablation and the `CornersVelocity` / `CornersOdometry` diagnostics), or `None`.
     fn appended_state(&self) -> Option<std::ops::Range<usize>> {
         match &self.input {
             ActorInput::Student(s) if s.mode() == ObsMode::CornersAction => Some(teacher_layout::LAST_ACTION),
