@@ -81,6 +81,22 @@ impl ObsMode {
             | ObsMode::CornersOdometry => -1.0,
         }
     }
+
+    /// The slice of the privileged state a corner frame carries after its corners: the
+    /// `CornersAction` ablation and the `CornersVelocity` / `CornersOdometry` diagnostics.
+    pub fn appended_state(self) -> Option<std::ops::Range<usize>> {
+        match self {
+            ObsMode::CornersAction => Some(teacher_layout::LAST_ACTION),
+            ObsMode::CornersVelocity => Some(teacher_layout::VELOCITY.start..teacher_layout::BODY_RATES.end),
+            ObsMode::CornersOdometry => Some(teacher_layout::ROTATION.start..teacher_layout::BODY_RATES.end),
+            ObsMode::Corners | ObsMode::Pixels | ObsMode::Both | ObsMode::State => None,
+        }
+    }
+
+    /// Floats a frame carries after its corners ([`appended_state`](Self::appended_state)).
+    pub fn appended_len(self) -> usize {
+        self.appended_state().map_or(0, |r| r.len())
+    }
 }
 
 /// The camera a pixel student looks through: the renderer settings and the frozen encoder whose
@@ -182,9 +198,9 @@ impl StudentObs {
             ObsMode::Pixels => embed,
             ObsMode::Both => env.corner_dim() + embed,
             ObsMode::State => TEACHER_OBS_DIM,
-            ObsMode::CornersAction => env.corner_dim() + PREV_ACTION_DIM,
-            ObsMode::CornersVelocity => env.corner_dim() + MOTION_DIM,
-            ObsMode::CornersOdometry => env.corner_dim() + ODOMETRY_DIM,
+            ObsMode::CornersAction | ObsMode::CornersVelocity | ObsMode::CornersOdometry => {
+                env.corner_dim() + self.mode.appended_len()
+            }
         }
     }
 
@@ -320,24 +336,12 @@ impl Observer {
         self.refresh(venv, false)
     }
 
-    /// The part of the privileged state a corner frame carries after its corners (the
-    /// `CornersAction` ablation and the `CornersVelocity` / `CornersOdometry` diagnostics), or `None`.
-    fn appended_state(&self) -> Option<std::ops::Range<usize>> {
-        match &self.input {
-            ActorInput::Student(s) if s.mode() == ObsMode::CornersAction => Some(teacher_layout::LAST_ACTION),
-            ActorInput::Student(s) if s.mode() == ObsMode::CornersVelocity => {
-                Some(teacher_layout::VELOCITY.start..teacher_layout::BODY_RATES.end)
-            }
-            ActorInput::Student(s) if s.mode() == ObsMode::CornersOdometry => {
-                Some(teacher_layout::ROTATION.start..teacher_layout::BODY_RATES.end)
-            }
-            _ => None,
-        }
-    }
-
     /// `all_fresh`: every env starts a window; otherwise those `venv` reports as just ended.
     fn refresh(&mut self, venv: &VecEnv, all_fresh: bool) -> Result<(), LearnerError> {
-        let extra = self.appended_state();
+        let extra = match &self.input {
+            ActorInput::Student(s) => s.mode().appended_state(),
+            ActorInput::Teacher => None,
+        };
         let Some(own) = self.own.as_mut() else { return Ok(()) };
         let (f, h, pad) = (self.frame_dim, self.history, self.pad);
         match self.pixels.as_deref_mut() {

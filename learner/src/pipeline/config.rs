@@ -219,9 +219,9 @@ impl PipelineConfig {
             ObsMode::Pixels => vec![embed],
             ObsMode::Both => vec![corners, embed],
             ObsMode::State => vec![sim::TEACHER_OBS_DIM],
-            ObsMode::CornersAction => vec![corners + crate::observe::PREV_ACTION_DIM],
-            ObsMode::CornersVelocity => vec![corners + crate::observe::MOTION_DIM],
-            ObsMode::CornersOdometry => vec![corners + crate::observe::ODOMETRY_DIM],
+            m @ (ObsMode::CornersAction | ObsMode::CornersVelocity | ObsMode::CornersOdometry) => {
+                vec![corners + m.appended_len()]
+            }
         }
     }
 
