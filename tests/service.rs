@@ -180,6 +180,15 @@ fn a_malformed_run_config_exits_64_naming_the_key() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(64), "{stderr}");
     assert!(stderr.contains("teacher.total_steps"), "{stderr}");
+    // The auxiliary imitation loss needs the privileged state the wire does not carry.
+    let shipped = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/quick-3phase.toml"));
+    let text = shipped.unwrap().replace("[il]\n", "[il]\naux_weight = 0.5\n");
+    let cfg = dir.join("aux.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let out = Command::new(BIN).args(["train", "--config", cfg.to_str().unwrap()]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("il.aux_weight"), "{stderr}");
 }
 
 #[test]

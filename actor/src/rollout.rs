@@ -425,6 +425,7 @@ mod tests {
             env_seed: 9,
             beta: 0.5,
             record_executed: true,
+            aux_labels: false,
         };
         let out = collect(&spec, &teacher, Some(&student), &mut Rng::new(4)).unwrap();
         assert_eq!(b.actions, out.executed);

@@ -36,6 +36,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         env_seed: 1,
         beta: 1.0,
         record_executed: false,
+        aux_labels: false,
     };
     let data = collect(&spec, &expert, None, &mut Rng::new(1))?.data;
     let held = collect(
@@ -62,7 +63,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let saturated = (0..n).filter(|&i| data.label(i)[0] > 0.99).count();
     println!("collective label > 0.99 in {:.1}% of samples", 100.0 * saturated as f64 / n as f64);
     let cfg = ActorConfig::student_corners(h);
-    let mut t = StudentTrainer::new(&cfg, 1, &Device::flex(), 2, 10.0)?;
+    let mut t = StudentTrainer::new(&cfg, 1, &Device::flex(), 2, 10.0, 0.0)?;
     let sample: Vec<usize> = (0..n).step_by((n / 20_000).max(1)).collect();
     t.fit_normalizer(&data, &sample, h)?;
     let mut rng = Rng::new(7);

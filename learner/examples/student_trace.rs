@@ -31,6 +31,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         env_seed: 5,
         beta: 0.0,
         record_executed: true,
+        aux_labels: false,
     };
     let out = collect(&spec, &Expert::Learned(Box::new(teacher.clone())), Some(&student), &mut Rng::new(1))?;
     let mut replay = VecEnv::with_track(&env, track, 1, 5)?;

@@ -34,6 +34,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         env_seed: 1,
         beta: 1.0,
         record_executed: false,
+        aux_labels: false,
     };
     let out = collect(&spec, &expert, None, &mut Rng::new(1))?;
     let d = &out.data;

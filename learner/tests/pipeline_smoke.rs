@@ -239,3 +239,28 @@ fn interrupted_runs_resume_to_the_same_metrics() {
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&cut);
 }
+
+/// DAgger with the auxiliary odometry loss: its loss is logged, and a run interrupted after a
+/// round resumes (student, Adam and the auxiliary head) to the uninterrupted run's metrics.
+#[test]
+fn the_auxiliary_loss_trains_and_resumes() {
+    let mut cfg = tiny(Method::Dagger);
+    cfg.il.aux_weight = 0.5;
+    let whole = tmp("aux-whole");
+    run(&cfg, &whole, false, None);
+    let want = deterministic(&whole);
+    let aux: Vec<f64> = want.iter().filter_map(|l| l.get("losses/aux_odometry_loss")).collect();
+    assert!(aux.len() >= 3 && aux.iter().all(|v| v.is_finite() && *v > 0.0), "aux losses {aux:?}");
+
+    let cut = tmp("aux-cut");
+    assert!(!run(&cfg, &cut, false, Some(Stop::AfterIlRounds(1))).finished);
+    assert!(cut.join("il/checkpoint/aux.bpk").is_file());
+    assert!(run(&cfg, &cut, true, None).finished);
+    assert_eq!(deterministic(&cut), want);
+    assert_eq!(
+        std::fs::read(cut.join("student.bin")).unwrap(),
+        std::fs::read(whole.join("student.bin")).unwrap()
+    );
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&cut);
+}

@@ -69,6 +69,12 @@ impl Actor {
         self.net.forward(obs).tanh()
     }
 
+    /// [`mean`](Self::mean) and the TCN embedding behind it (`None` for an MLP body).
+    pub fn mean_and_embedding(&self, obs: Tensor<2>) -> (Tensor<2>, Option<Tensor<2>>) {
+        let (out, embed) = self.net.forward_with_embedding(obs);
+        (out.tanh(), embed)
+    }
+
     pub fn log_std(&self) -> Tensor<1> {
         self.log_std.val()
     }

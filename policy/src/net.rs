@@ -105,9 +105,18 @@ impl Net {
 
     /// `[B, input_dim]` → `[B, d_out]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        self.forward_with_embedding(x).0
+    }
+
+    /// [`forward`](Self::forward) and, for a TCN body, the encoder's embedding it was computed
+    /// from (`[B, embed · streams]`), for losses that shape the embedding itself.
+    pub fn forward_with_embedding(&self, x: Tensor<2>) -> (Tensor<2>, Option<Tensor<2>>) {
         match self {
-            Net::Mlp(m) => m.forward(x),
-            Net::Tcn(t) => t.head.forward(t.encoder.forward(x)),
+            Net::Mlp(m) => (m.forward(x), None),
+            Net::Tcn(t) => {
+                let e = t.encoder.forward(x);
+                (t.head.forward(e.clone()), Some(e))
+            }
         }
     }
 }

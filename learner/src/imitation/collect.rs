@@ -10,6 +10,7 @@ use policy::Policy;
 use sim::{EnvConfig, EpisodeStats, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 
 use crate::error::LearnerError;
+use crate::imitation::aux_target::{self, AUX_DIM};
 use crate::imitation::dataset::{EpisodeRecorder, FrameDataset};
 use crate::imitation::expert::Expert;
 use crate::observe::{ActorInput, Observer, StudentObs};
@@ -45,6 +46,8 @@ pub struct CollectSpec<'a> {
     pub env_seed: u64,
     pub beta: f64,
     pub record_executed: bool,
+    /// Append the auxiliary odometry targets to every label ([`aux_target::write_labels`]).
+    pub aux_labels: bool,
 }
 
 /// Rolls out the β-mixture of `teacher` (on the privileged state) and `student` (on the corner
@@ -92,7 +95,8 @@ pub fn collect(
     let mut observer = Observer::new(&ActorInput::Student(spec.obs.clone()), &venv)?;
     observer.begin(&venv)?;
     let total = n * spec.steps_per_env;
-    let mut data = FrameDataset::new(observer.frame_dim(), 4, observer.pad());
+    let label_dim = 4 + if spec.aux_labels { AUX_DIM } else { 0 };
+    let mut data = FrameDataset::new(observer.frame_dim(), label_dim, observer.pad());
     data.reserve(total);
     let mut out = CollectOutput {
         teacher_acted: Vec::with_capacity(total),
@@ -102,11 +106,18 @@ pub fn collect(
     let mut rec = EpisodeRecorder::new(n);
     let (mut labels, mut student_act, mut actions) =
         (vec![0.0f32; n * 4], vec![0.0f32; n * 4], vec![0.0f32; n * 4]);
+    let mut wide_labels = vec![0.0f32; if spec.aux_labels { n * label_dim } else { 0 }];
     let mut windows = Vec::with_capacity(n * spec.obs.window_dim(env));
     let mut acted = vec![false; n];
     for _ in 0..spec.steps_per_env {
         teacher.label(&venv, &mut labels);
-        let idx = rec.record(&mut data, observer.frames(&venv), &labels);
+        let stored = if spec.aux_labels {
+            aux_target::write_labels(&labels, venv.teacher_obs(), &mut wide_labels);
+            &wide_labels
+        } else {
+            &labels
+        };
+        let idx = rec.record(&mut data, observer.frames(&venv), stored);
         for a in acted.iter_mut() {
             *a = rng.bernoulli(spec.beta);
         }
@@ -172,6 +183,7 @@ mod tests {
             env_seed: 9,
             beta,
             record_executed: true,
+            aux_labels: false,
         };
         let expert = Expert::Learned(Box::new(teacher.clone()));
         let out = collect(&spec, &expert, Some(&student), &mut Rng::new(4)).unwrap();

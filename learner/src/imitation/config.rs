@@ -54,6 +54,10 @@ pub struct ImitationConfig {
     pub lr_per_round: bool,
     /// Global gradient-norm clip (≤ 0: off).
     pub max_grad_norm: f32,
+    /// Weight of the auxiliary loss that regresses the privileged attitude, velocity and body
+    /// rates from the student's TCN embedding (0: off; see `imitation::aux_target`). Training
+    /// only: the deployed student still sees its own input alone.
+    pub aux_weight: f32,
     /// Row shards per minibatch gradient (threads).
     pub threads: usize,
     /// Samples of the first round the input statistics are fitted on (then frozen).
@@ -81,6 +85,7 @@ impl Default for ImitationConfig {
             lr_decay_fraction: 0.5,
             lr_per_round: false,
             max_grad_norm: 10.0,
+            aux_weight: 0.0,
             threads: 2,
             norm_samples: 50_000,
             log_every: 50,
@@ -120,6 +125,9 @@ impl ImitationConfig {
         }
         if !(0.0..=1.0).contains(&self.lr_decay_fraction) {
             return bad("il.lr_decay_fraction", "must be in [0, 1]");
+        }
+        if !(self.aux_weight.is_finite() && self.aux_weight >= 0.0) {
+            return bad("il.aux_weight", "must be finite and ≥ 0");
         }
         if self.threads == 0 {
             return bad("il.threads", "must be ≥ 1");

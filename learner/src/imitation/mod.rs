@@ -5,10 +5,12 @@
 //! - [`collect`]: β-mixed rollouts (teacher with probability β per env per step, student
 //!   otherwise), always labelled with the teacher's action.
 //! - [`trainer`]: MSE regression of the student's mean onto the labels (Adam, data-parallel).
+//! - [`aux_target`]: the optional auxiliary loss's privileged odometry targets.
 //! - [`schedule`]: the paper's linear-then-constant learning rate and DAgger's β_i.
 //! - [`config`] / [`run`]: BC and DAgger as rounds of collect → aggregate → train with
 //!   checkpoints and exact resume at round boundaries.
 
+pub mod aux_target;
 pub mod collect;
 pub mod config;
 pub mod dataset;
@@ -26,4 +28,4 @@ pub use run::{
     IlOutcome, IlSetup, InProcessRounds, RoundSource, rewind_metrics, run_imitation, run_imitation_with,
 };
 pub use schedule::{BetaSchedule, LinearThenConstant};
-pub use trainer::StudentTrainer;
+pub use trainer::{StepLoss, StudentTrainer};

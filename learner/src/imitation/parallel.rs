@@ -48,12 +48,18 @@ pub(crate) fn shard_copy<M: Module>(module: &M, device: &burn::tensor::Device) -
     module.clone().valid().to_device(device).train()
 }
 
-/// Gradients and mean loss over `rows` rows, with `shard(range)` computing one shard's gradients
-/// and mean loss. Shard boundaries depend only on `rows` and `threads`.
-pub(crate) fn sharded_grads<M, F>(module: &M, rows: usize, threads: usize, shard: F) -> (GradientsParams, f64)
+/// Gradients and mean losses over `rows` rows, with `shard(range)` computing one shard's
+/// gradients and its `K` mean losses (e.g. a loss and its terms). Shard boundaries depend only on
+/// `rows` and `threads`.
+pub(crate) fn sharded_grads<M, F, const K: usize>(
+    module: &M,
+    rows: usize,
+    threads: usize,
+    shard: F,
+) -> (GradientsParams, [f64; K])
 where
     M: Module + Sync,
-    F: Fn(Range<usize>) -> (GradientsParams, f64) + Sync,
+    F: Fn(Range<usize>) -> (GradientsParams, [f64; K]) + Sync,
 {
     let shards = threads.clamp(1, rows.max(1));
     if shards == 1 {
@@ -61,7 +67,7 @@ where
     }
     let bounds: Vec<Range<usize>> =
         (0..shards).map(|k| (k * rows / shards)..((k + 1) * rows / shards)).collect();
-    let outs: Vec<(GradientsParams, f64)> = std::thread::scope(|scope| {
+    let outs: Vec<(GradientsParams, [f64; K])> = std::thread::scope(|scope| {
         let shard = &shard;
         let handles: Vec<_> = bounds[1..]
             .iter()
@@ -76,7 +82,12 @@ where
         outs
     });
     let weights: Vec<f32> = bounds.iter().map(|r| r.len() as f32 / rows as f32).collect();
-    let loss = outs.iter().zip(&weights).map(|(o, &w)| o.1 * w as f64).sum();
+    let mut loss = [0.0; K];
+    for (o, &w) in outs.iter().zip(&weights) {
+        for (l, v) in loss.iter_mut().zip(o.1) {
+            *l += v * w as f64;
+        }
+    }
     let mut parts: Vec<GradientsParams> = outs.into_iter().map(|o| o.0).collect();
     module.visit(&mut WeightedSum { parts: &mut parts, weights: &weights });
     (parts.swap_remove(0), loss)

@@ -18,6 +18,7 @@ use sim::{EnvConfig, EvalReport, Rng, Track};
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
+use crate::imitation::aux_target::AUX_DIM;
 use crate::imitation::collect::{CollectOutput, CollectSpec, collect};
 use crate::imitation::config::ImitationConfig;
 use crate::imitation::dataset::FrameDataset;
@@ -147,12 +148,13 @@ pub fn run_imitation_with(
             ),
         });
     }
-    let new_dataset = || FrameDataset::new(s.obs.frame_dim(s.env), 4, s.obs.mode().pad());
+    let label_dim = 4 + if cfg.aux_weight > 0.0 { AUX_DIM } else { 0 };
+    let new_dataset = || FrameDataset::new(s.obs.frame_dim(s.env), label_dim, s.obs.mode().pad());
     let ckpt = s.dir.map(|d| d.join("checkpoint"));
     let resume_from = ckpt.as_ref().filter(|c| s.resume && c.join("state.json").is_file());
     let (mut trainer, mut st, mut data) = match resume_from {
         Some(c) => {
-            let trainer = StudentTrainer::load(c, &s.device, cfg.threads, cfg.max_grad_norm)?;
+            let trainer = StudentTrainer::load(c, &s.device, cfg.threads, cfg.max_grad_norm, cfg.aux_weight)?;
             let st = read_state(c)?;
             let dir = s.dir.expect("resume has a dir");
             let mut data = new_dataset();
@@ -164,7 +166,14 @@ pub fn run_imitation_with(
             (trainer, st, data)
         }
         None => {
-            let trainer = StudentTrainer::new(s.student, s.seed, &s.device, cfg.threads, cfg.max_grad_norm)?;
+            let trainer = StudentTrainer::new(
+                s.student,
+                s.seed,
+                &s.device,
+                cfg.threads,
+                cfg.max_grad_norm,
+                cfg.aux_weight,
+            )?;
             let st = IlState { shuffle_rng: Rng::derive(s.seed, 0x5bad_0001).state(), ..IlState::default() };
             (trainer, st, new_dataset())
         }
@@ -191,6 +200,7 @@ pub fn run_imitation_with(
             env_seed: Rng::derive(s.seed, 0xda99_0000 + r as u64).next_u64(),
             beta,
             record_executed: false,
+            aux_labels: cfg.aux_weight > 0.0,
         };
         let mut mix = Rng::derive(s.seed, 0xda99_1000 + r as u64);
         let out = source.collect_round(r, &spec, s.teacher, &trainer, &mut mix)?;
@@ -213,7 +223,7 @@ pub fn run_imitation_with(
         let until = cfg.grad_steps_through(r);
         perm.clear();
         let mut pos = usize::MAX;
-        let (mut loss_sum, mut loss_n) = (0.0f64, 0usize);
+        let (mut loss_sum, mut aux_sum, mut loss_n) = (0.0f64, 0.0f64, 0usize);
         let round_start = st.grad_steps;
         while st.grad_steps < until {
             let b = cfg.batch_size.min(data.len());
@@ -231,7 +241,8 @@ pub fn run_imitation_with(
             let rate = cfg.lr_at(r, st.grad_steps);
             let loss = trainer.step(&windows, &labels, b, rate)?;
             st.grad_steps += 1;
-            loss_sum += loss as f64;
+            loss_sum += loss.action as f64;
+            aux_sum += loss.aux.unwrap_or(0.0) as f64;
             loss_n += 1;
             if st.grad_steps.is_multiple_of(cfg.log_every as u64) || st.grad_steps == until {
                 let mut line = MetricsLine::new(PHASE_STEPS, st.grad_steps, st.env_steps);
@@ -242,8 +253,12 @@ pub fn run_imitation_with(
                         "perf/grad_steps_per_s",
                         (st.grad_steps - round_start) as f64 / t1.elapsed().as_secs_f64().max(1e-9),
                     );
+                if cfg.aux_weight > 0.0 {
+                    line.set("losses/aux_odometry_loss", aux_sum / loss_n as f64);
+                }
                 metrics.write(&line)?;
                 loss_sum = 0.0;
+                aux_sum = 0.0;
                 loss_n = 0;
             }
         }

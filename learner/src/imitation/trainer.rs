@@ -1,17 +1,20 @@
 //! Supervised regression of the student's action mean onto the teacher's actions (MSE), with
-//! Adam, gradient-norm clipping and the student's (frozen) input statistics.
+//! Adam, gradient-norm clipping and the student's (frozen) input statistics; optionally with the
+//! auxiliary odometry loss on the TCN embedding ([`crate::imitation::aux_target`]).
 
 use std::path::Path;
 
 use burn::module::Module;
+use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Bytes, Device, Tensor, TensorData};
 use policy::burn;
-use policy::{Actor, ActorConfig, Policy, RunningNorm};
+use policy::{Actor, ActorConfig, NetConfig, Policy, RunningNorm, init, module_from_bytes, module_to_bytes};
 use sim::Rng;
 
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
+use crate::imitation::aux_target::AUX_DIM;
 use crate::imitation::dataset::FrameDataset;
 use crate::imitation::parallel::{shard_copy, sharded_grads};
 use crate::ppo::grad::clip_global_norm;
@@ -19,10 +22,32 @@ use crate::ppo::grad::clip_global_norm;
 /// Rows per batch when the normaliser absorbs windows (bounds the temporary buffer).
 const NORM_CHUNK: usize = 4096;
 
-/// The student being imitated into: actor, optimiser, observation statistics.
+/// Checkpoint file of the auxiliary head (only written when the loss is on).
+const AUX_FILE: &str = "aux.bpk";
+
+/// What the optimiser updates: the student and, with the auxiliary loss on, the linear head that
+/// reads the odometry off its embedding (trained with it, never deployed).
+#[derive(Module, Debug)]
+struct Imitator {
+    actor: Actor,
+    aux: Option<Linear>,
+}
+
+/// Mean losses of one minibatch, before the step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepLoss {
+    /// MSE between the student's mean action and the teacher's.
+    pub action: f32,
+    /// MSE of the auxiliary odometry head (`None` when the loss is off).
+    pub aux: Option<f32>,
+}
+
+/// The student being imitated into: actor (with its auxiliary head), optimiser, observation
+/// statistics.
 pub struct StudentTrainer {
     cfg: ActorConfig,
-    actor: Actor,
+    model: Imitator,
+    aux_weight: f32,
     opt: ModuleOptimizer,
     norm: RunningNorm,
     device: Device,
@@ -35,20 +60,36 @@ fn adam() -> ModuleOptimizer {
     AdamConfig::new().with_epsilon(1e-8).init()
 }
 
+/// A fresh auxiliary head on the student's TCN embedding.
+fn aux_head(cfg: &ActorConfig, seed: u64, device: &Device) -> Result<Linear, LearnerError> {
+    let NetConfig::Tcn { tcn, .. } = &cfg.net else {
+        return Err(LearnerError::Config {
+            key: "il.aux_weight",
+            reason: "the auxiliary odometry loss needs a TCN student (it reads the TCN embedding)".into(),
+        });
+    };
+    let mut rng = Rng::derive(seed, 0x1a17_0002);
+    Ok(init::linear(tcn.output_dim(), AUX_DIM, init::VALUE_HEAD_GAIN, &mut rng, device))
+}
+
 impl StudentTrainer {
     /// A fresh student (orthogonal init from `seed`). `device` is the plain device; training
-    /// runs on `device.autodiff()`. `max_grad_norm ≤ 0` disables clipping.
+    /// runs on `device.autodiff()`. `max_grad_norm ≤ 0` disables clipping. `aux_weight > 0` adds
+    /// the auxiliary odometry loss with that weight (labels then carry its targets).
     pub fn new(
         cfg: &ActorConfig,
         seed: u64,
         device: &Device,
         threads: usize,
         max_grad_norm: f32,
+        aux_weight: f32,
     ) -> Result<Self, LearnerError> {
         let actor = Actor::new(cfg, &mut Rng::derive(seed, 0x1a17_0001), device)?;
+        let aux = if aux_weight > 0.0 { Some(aux_head(cfg, seed, device)?) } else { None };
         Self::from_parts(
             cfg.clone(),
-            actor,
+            Imitator { actor, aux },
+            aux_weight,
             RunningNorm::new(cfg.obs_dim()),
             adam(),
             device,
@@ -57,9 +98,11 @@ impl StudentTrainer {
         )
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn from_parts(
         cfg: ActorConfig,
-        actor: Actor,
+        model: Imitator,
+        aux_weight: f32,
         norm: RunningNorm,
         opt: ModuleOptimizer,
         device: &Device,
@@ -69,12 +112,19 @@ impl StudentTrainer {
         if threads == 0 {
             return Err(LearnerError::Config { key: "il.threads", reason: "must be ≥ 1".into() });
         }
+        if !(aux_weight.is_finite() && aux_weight >= 0.0) {
+            return Err(LearnerError::Config {
+                key: "il.aux_weight",
+                reason: "must be finite and ≥ 0".into(),
+            });
+        }
         let train = device.clone().autodiff();
         Ok(Self {
             cfg,
             // Through the plain device first: `train()` on modules that already track gradients
             // panics in burn 0.22.
-            actor: actor.valid().to_device(&train).train(),
+            model: model.valid().to_device(&train).train(),
+            aux_weight,
             opt,
             norm,
             device: train,
@@ -90,6 +140,11 @@ impl StudentTrainer {
 
     pub fn norm(&self) -> &RunningNorm {
         &self.norm
+    }
+
+    /// Floats per label: the action, then the auxiliary targets when that loss is on.
+    pub fn label_dim(&self) -> usize {
+        self.cfg.action_dim + if self.model.aux.is_some() { AUX_DIM } else { 0 }
     }
 
     /// Fits the input statistics on the windows of `idx` and freezes them: the inputs of the
@@ -112,20 +167,20 @@ impl StudentTrainer {
         Ok(())
     }
 
-    /// One Adam step on the MSE between the student's mean action and `labels` for `rows` raw
-    /// windows; returns the loss before the step.
+    /// One Adam step on the MSE between the student's mean action and the labels' actions (plus
+    /// the weighted auxiliary MSE) for `rows` raw windows; returns the losses before the step.
     pub fn step(
         &mut self,
         windows: &[f32],
         labels: &[f32],
         rows: usize,
         lr: f64,
-    ) -> Result<f32, LearnerError> {
+    ) -> Result<StepLoss, LearnerError> {
         let d = self.cfg.obs_dim();
-        let a = self.cfg.action_dim;
-        if windows.len() != rows * d || labels.len() != rows * a || rows == 0 {
+        let (a, l) = (self.cfg.action_dim, self.label_dim());
+        if windows.len() != rows * d || labels.len() != rows * l || rows == 0 {
             return Err(LearnerError::Batch(format!(
-                "imitation minibatch: {} window floats and {} labels for {rows} rows",
+                "imitation minibatch: {} window floats and {} label floats ({l} a row) for {rows} rows",
                 windows.len(),
                 labels.len()
             )));
@@ -137,56 +192,79 @@ impl StudentTrainer {
         } else {
             windows
         };
-        let (actor, device) = (&self.actor, &self.device);
+        let (model, device, weight) = (&self.model, &self.device, self.aux_weight);
         let sharded = self.threads > 1 && rows > 1;
-        let (mut grads, loss) = sharded_grads(actor, rows, self.threads, |r| {
+        let (mut grads, [action, aux]) = sharded_grads(model, rows, self.threads, |r| {
             let local;
-            let actor = if sharded {
-                local = shard_copy(actor, device);
+            let model = if sharded {
+                local = shard_copy(model, device);
                 &local
             } else {
-                actor
+                model
             };
             let m = r.len();
             let xs =
                 Tensor::<2>::from_data(TensorData::new(x[r.start * d..r.end * d].to_vec(), [m, d]), device);
             let ys = Tensor::<2>::from_data(
-                TensorData::new(labels[r.start * a..r.end * a].to_vec(), [m, a]),
+                TensorData::new(labels[r.start * l..r.end * l].to_vec(), [m, l]),
                 device,
             );
-            let loss = (actor.mean(xs) - ys).square().mean();
-            let value = loss.clone().into_scalar::<f32>() as f64;
+            let (mean, embed) = model.actor.mean_and_embedding(xs);
+            let action = (mean - ys.clone().narrow(1, 0, a)).square().mean();
+            let action_value = action.clone().into_scalar::<f32>() as f64;
+            let (loss, aux_value) = match (&model.aux, embed) {
+                (Some(head), Some(e)) => {
+                    let aux = (head.forward(e) - ys.narrow(1, a, AUX_DIM)).square().mean();
+                    let v = aux.clone().into_scalar::<f32>() as f64;
+                    (action + aux.mul_scalar(weight), v)
+                }
+                _ => (action, 0.0),
+            };
             let mut g = loss.backward();
-            (GradientsParams::from_module(&mut g, actor), value)
+            (GradientsParams::from_module(&mut g, model), [action_value, aux_value])
         });
         if self.max_grad_norm > 0.0 {
-            clip_global_norm(&self.actor, &mut grads, self.max_grad_norm);
+            clip_global_norm(&self.model, &mut grads, self.max_grad_norm);
         }
-        self.actor = self.opt.step(lr, self.actor.clone(), grads);
-        Ok(loss as f32)
+        self.model = self.opt.step(lr, self.model.clone(), grads);
+        Ok(StepLoss { action: action as f32, aux: self.model.aux.is_some().then_some(aux as f32) })
     }
 
-    /// Mean squared error on `rows` raw windows without a gradient step.
+    /// Mean squared error of the actions on `rows` raw windows (labels as in
+    /// [`step`](Self::step)) without a gradient step.
     pub fn loss(&self, windows: &[f32], labels: &[f32], rows: usize) -> Result<f32, LearnerError> {
         let p = self.policy()?;
-        let mut out = vec![0.0; labels.len()];
+        let (a, l) = (self.cfg.action_dim, self.label_dim());
+        if labels.len() != rows * l {
+            return Err(LearnerError::Batch(format!("{} label floats for {rows} rows of {l}", labels.len())));
+        }
+        let mut out = vec![0.0; rows * a];
         p.mean_actions(windows, rows, &mut out)?;
-        let se: f64 = out.iter().zip(labels).map(|(o, l)| ((o - l) as f64).powi(2)).sum();
-        Ok((se / labels.len().max(1) as f64) as f32)
+        let se: f64 = out
+            .chunks_exact(a)
+            .zip(labels.chunks_exact(l))
+            .flat_map(|(o, y)| o.iter().zip(y).map(|(o, y)| ((o - y) as f64).powi(2)))
+            .sum();
+        Ok((se / out.len().max(1) as f64) as f32)
     }
 
-    /// The student as a deployable policy (detached).
+    /// The student as a deployable policy (detached; the auxiliary head stays behind).
     pub fn policy(&self) -> Result<Policy, LearnerError> {
-        Ok(Policy::from_parts(self.cfg.clone(), self.actor.clone(), self.norm.clone())?)
+        Ok(Policy::from_parts(self.cfg.clone(), self.model.actor.clone(), self.norm.clone())?)
     }
 
-    /// `student.bin` (policy with statistics) and `optim.bpk` (Adam moments).
+    /// `student.bin` (policy with statistics), `optim.bpk` (Adam moments) and, with the auxiliary
+    /// loss on, `aux.bpk` (its head).
     pub fn checkpoint_files(&self) -> Result<Vec<(&'static str, Vec<u8>)>, LearnerError> {
         let opt = self
             .opt
             .into_bytes()
             .map_err(|e| LearnerError::Checkpoint { path: "optim.bpk".into(), reason: e.to_string() })?;
-        Ok(vec![("student.bin", self.policy()?.to_bytes()?), ("optim.bpk", opt.to_vec())])
+        let mut files = vec![("student.bin", self.policy()?.to_bytes()?), ("optim.bpk", opt.to_vec())];
+        if let Some(head) = &self.model.aux {
+            files.push((AUX_FILE, module_to_bytes(&head.clone().valid())?));
+        }
+        Ok(files)
     }
 
     pub fn save(&self, dir: &Path) -> Result<(), LearnerError> {
@@ -199,6 +277,7 @@ impl StudentTrainer {
         device: &Device,
         threads: usize,
         max_grad_norm: f32,
+        aux_weight: f32,
     ) -> Result<Self, LearnerError> {
         let read = |name: &str| {
             let p = dir.join(name);
@@ -211,9 +290,16 @@ impl StudentTrainer {
                 reason: e.to_string(),
             }
         })?;
+        let aux = if aux_weight > 0.0 {
+            let fresh = aux_head(policy.config(), 0, device)?;
+            Some(module_from_bytes(fresh, &read(AUX_FILE)?)?)
+        } else {
+            None
+        };
         Self::from_parts(
             policy.config().clone(),
-            policy.actor().clone(),
+            Imitator { actor: policy.actor().clone(), aux },
+            aux_weight,
             policy.obs_norm().clone(),
             opt,
             device,
@@ -255,7 +341,7 @@ mod tests {
         let baseline =
             l.iter().enumerate().map(|(i, y)| (y - mean[i % 4]).powi(2)).sum::<f32>() / l.len() as f32;
 
-        let mut t = StudentTrainer::new(&cfg, 1, &Device::flex(), 2, 1.0).unwrap();
+        let mut t = StudentTrainer::new(&cfg, 1, &Device::flex(), 2, 1.0, 0.0).unwrap();
         t.fit_normalizer(&data, &idx, h).unwrap();
         assert!(t.norm().frozen);
         let first = t.loss(&w, &l, 16).unwrap();
@@ -265,5 +351,62 @@ mod tests {
         let last = t.loss(&w, &l, 16).unwrap();
         assert!(first > 0.5 * baseline, "an untrained student predicts ~0: {first} vs {baseline}");
         assert!(last < 0.02 * baseline, "loss {first} → {last}, baseline {baseline}");
+    }
+
+    /// With the auxiliary loss on, labels are action ‖ odometry targets: both losses fall, the
+    /// deployed policy is the actor alone, and a checkpoint restores the head with the student.
+    #[test]
+    fn the_auxiliary_head_learns_and_round_trips() {
+        let h = 4;
+        let mut cfg = ActorConfig::student_corners(h);
+        if let NetConfig::Tcn { tcn, hidden, .. } = &mut cfg.net {
+            tcn.channels = 16;
+            tcn.embed = 32;
+            *hidden = vec![32];
+        }
+        let rows = 16;
+        let lw = 4 + AUX_DIM;
+        let mut rng = Rng::new(8);
+        let mut data = FrameDataset::new(32, lw, -1.0);
+        for _ in 0..rows {
+            let frame: Vec<f32> = (0..32).map(|_| rng.uniform() as f32).collect();
+            let label: Vec<f32> = (0..lw).map(|_| rng.range(-0.8, 0.8) as f32).collect();
+            data.push(&frame, &label, None);
+        }
+        let idx: Vec<usize> = (0..rows).collect();
+        let (mut w, mut l) = (Vec::new(), Vec::new());
+        data.gather_windows(&idx, h, &mut w);
+        data.gather_labels(&idx, &mut l);
+
+        let device = Device::flex();
+        let mut t = StudentTrainer::new(&cfg, 1, &device, 2, 1.0, 0.5).unwrap();
+        assert_eq!(t.label_dim(), lw);
+        t.fit_normalizer(&data, &idx, h).unwrap();
+        assert!(t.step(&w, &l[..rows * 4], rows, 1e-3).is_err(), "action-only labels are refused");
+        let first = t.step(&w, &l, rows, 3e-3).unwrap();
+        let mut last = first;
+        for _ in 0..300 {
+            last = t.step(&w, &l, rows, 3e-3).unwrap();
+        }
+        let (a0, x0) = (first.action, first.aux.expect("aux loss reported"));
+        let (a1, x1) = (last.action, last.aux.unwrap());
+        assert!(a1 < 0.1 * a0 && x1 < 0.2 * x0, "action {a0} → {a1}, aux {x0} → {x1}");
+        assert_eq!(t.policy().unwrap().config(), &cfg, "the deployed student has no extra head");
+
+        let dir = std::env::temp_dir().join(format!("bootfly-aux-trainer-{}", std::process::id()));
+        t.save(&dir).unwrap();
+        assert!(dir.join(AUX_FILE).is_file());
+        let mut back = StudentTrainer::load(&dir, &device, 2, 1.0, 0.5).unwrap();
+        for _ in 0..2 {
+            // The second step's loss also depends on the restored Adam moments.
+            assert_eq!(t.step(&w, &l, rows, 1e-3).unwrap(), back.step(&w, &l, rows, 1e-3).unwrap());
+        }
+        assert_eq!(StudentTrainer::load(&dir, &device, 2, 1.0, 0.0).unwrap().label_dim(), 4);
+        std::fs::remove_file(dir.join(AUX_FILE)).unwrap();
+        assert!(StudentTrainer::load(&dir, &device, 2, 1.0, 0.5).is_err(), "a missing head is an error");
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        let mlp = ActorConfig::teacher(34);
+        assert!(StudentTrainer::new(&mlp, 1, &device, 1, 1.0, 0.5).is_err(), "needs a TCN body");
     }
 }

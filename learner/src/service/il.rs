@@ -80,6 +80,8 @@ impl RoundSource for GrpcRounds {
         student: &StudentTrainer,
         _mix: &mut Rng,
     ) -> Result<CollectOutput, LearnerError> {
+        // `ServicePlan::validate` refuses the auxiliary loss; its labels would not fit.
+        debug_assert!(!spec.aux_labels);
         // The actors draw who acts from their own streams; the learner's mixing stream is unused.
         let v = round_version(self.base_version, round);
         let bytes = student.policy()?.to_bytes()?;

@@ -144,6 +144,13 @@ impl ServicePlan {
             if self.il_rollout_steps == 0 {
                 return bad("service.il_rollout_steps", "must be ≥ 1".into());
             }
+            if il.aux_weight > 0.0 {
+                // Imitation batches carry student frames and labels, not the privileged state.
+                return bad(
+                    "il.aux_weight",
+                    "the auxiliary odometry loss runs in-process only (`bootfly pipeline`): set 0".into(),
+                );
+            }
         }
         if let Some((m, rl)) = &self.rl {
             rl.validate()?;
