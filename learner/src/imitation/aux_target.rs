@@ -29,6 +29,11 @@ pub const AUX_DIM: usize = AUX_STATE.end - AUX_STATE.start;
 const VELOCITY_SCALE: f32 = 0.1;
 const RATE_SCALE: f32 = 0.2;
 
+/// Floats per stored label: the action (4), then the targets when the auxiliary loss is on.
+pub fn label_dim(aux: bool) -> usize {
+    4 + if aux { AUX_DIM } else { 0 }
+}
+
 fn scale_of(state_index: usize) -> f32 {
     if teacher_layout::VELOCITY.contains(&state_index) {
         VELOCITY_SCALE
@@ -47,9 +52,9 @@ fn scale_of(state_index: usize) -> f32 {
 pub fn write_labels(actions: &[f32], teacher_obs: &[f32], out: &mut [f32]) {
     let n = actions.len() / 4;
     assert_eq!(teacher_obs.len(), n * TEACHER_OBS_DIM, "privileged state rows");
-    assert_eq!(out.len(), n * (4 + AUX_DIM), "label buffer length");
+    assert_eq!(out.len(), n * label_dim(true), "label buffer length");
     for ((dst, a), s) in out
-        .chunks_exact_mut(4 + AUX_DIM)
+        .chunks_exact_mut(label_dim(true))
         .zip(actions.chunks_exact(4))
         .zip(teacher_obs.chunks_exact(TEACHER_OBS_DIM))
     {

@@ -10,7 +10,7 @@ use policy::Policy;
 use sim::{EnvConfig, EpisodeStats, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 
 use crate::error::LearnerError;
-use crate::imitation::aux_target::{self, AUX_DIM};
+use crate::imitation::aux_target;
 use crate::imitation::dataset::{EpisodeRecorder, FrameDataset};
 use crate::imitation::expert::Expert;
 use crate::observe::{ActorInput, Observer, StudentObs};
@@ -95,7 +95,7 @@ pub fn collect(
     let mut observer = Observer::new(&ActorInput::Student(spec.obs.clone()), &venv)?;
     observer.begin(&venv)?;
     let total = n * spec.steps_per_env;
-    let label_dim = 4 + if spec.aux_labels { AUX_DIM } else { 0 };
+    let label_dim = aux_target::label_dim(spec.aux_labels);
     let mut data = FrameDataset::new(observer.frame_dim(), label_dim, observer.pad());
     data.reserve(total);
     let mut out = CollectOutput {

@@ -18,7 +18,7 @@ use sim::{EnvConfig, EvalReport, Rng, Track};
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
-use crate::imitation::aux_target::AUX_DIM;
+use crate::imitation::aux_target;
 use crate::imitation::collect::{CollectOutput, CollectSpec, collect};
 use crate::imitation::config::ImitationConfig;
 use crate::imitation::dataset::FrameDataset;
@@ -148,7 +148,7 @@ pub fn run_imitation_with(
             ),
         });
     }
-    let label_dim = 4 + if cfg.aux_weight > 0.0 { AUX_DIM } else { 0 };
+    let label_dim = aux_target::label_dim(cfg.aux_weight > 0.0);
     let new_dataset = || FrameDataset::new(s.obs.frame_dim(s.env), label_dim, s.obs.mode().pad());
     let ckpt = s.dir.map(|d| d.join("checkpoint"));
     let resume_from = ckpt.as_ref().filter(|c| s.resume && c.join("state.json").is_file());
