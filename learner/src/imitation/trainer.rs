@@ -14,7 +14,7 @@ use sim::Rng;
 
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
-use crate::imitation::aux_target::AUX_DIM;
+use crate::imitation::aux_target::{self, AUX_DIM};
 use crate::imitation::dataset::FrameDataset;
 use crate::imitation::parallel::{shard_copy, sharded_grads};
 use crate::ppo::grad::clip_global_norm;
@@ -144,7 +144,7 @@ impl StudentTrainer {
 
     /// Floats per label: the action, then the auxiliary targets when that loss is on.
     pub fn label_dim(&self) -> usize {
-        self.cfg.action_dim + if self.model.aux.is_some() { AUX_DIM } else { 0 }
+        aux_target::label_dim(self.model.aux.is_some())
     }
 
     /// Fits the input statistics on the windows of `idx` and freezes them: the inputs of the
@@ -312,19 +312,24 @@ impl StudentTrainer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use policy::NetConfig;
+
+    /// A corner student with a 16-channel TCN and a 32-d embedding: trains in milliseconds.
+    fn small_student(h: usize, head: Vec<usize>) -> ActorConfig {
+        let mut cfg = ActorConfig::student_corners(h);
+        if let NetConfig::Tcn { tcn, hidden, .. } = &mut cfg.net {
+            tcn.channels = 16;
+            tcn.embed = 32;
+            *hidden = head;
+        }
+        cfg
+    }
 
     /// A small student regresses 16 fixed windows onto arbitrary labels far below the loss of
     /// predicting their mean: the regression is wired end to end (windows → TCN → tanh → MSE → Adam).
     #[test]
     fn overfits_a_tiny_dataset() {
         let h = 4;
-        let mut cfg = ActorConfig::student_corners(h);
-        if let NetConfig::Tcn { tcn, hidden, .. } = &mut cfg.net {
-            tcn.channels = 16;
-            tcn.embed = 32;
-            *hidden = vec![64, 64];
-        }
+        let cfg = small_student(h, vec![64, 64]);
         let mut rng = Rng::new(5);
         let mut data = FrameDataset::new(32, 4, -1.0);
         let mut prev = None;
@@ -358,14 +363,9 @@ mod tests {
     #[test]
     fn the_auxiliary_head_learns_and_round_trips() {
         let h = 4;
-        let mut cfg = ActorConfig::student_corners(h);
-        if let NetConfig::Tcn { tcn, hidden, .. } = &mut cfg.net {
-            tcn.channels = 16;
-            tcn.embed = 32;
-            *hidden = vec![32];
-        }
+        let cfg = small_student(h, vec![32]);
         let rows = 16;
-        let lw = 4 + AUX_DIM;
+        let lw = aux_target::label_dim(true);
         let mut rng = Rng::new(8);
         let mut data = FrameDataset::new(32, lw, -1.0);
         for _ in 0..rows {
