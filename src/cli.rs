@@ -47,6 +47,24 @@ pub enum PilotKind {
     Scripted,
 }
 
+/// `policy::DeterministicAction` on the command line.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeterministicArg {
+    /// the Gaussian's centre (the tanh network output)
+    Mean,
+    /// the mean of the clamped action the simulator executes under the policy's own noise
+    ExecutedMean,
+}
+
+impl From<DeterministicArg> for policy::DeterministicAction {
+    fn from(a: DeterministicArg) -> Self {
+        match a {
+            DeterministicArg::Mean => policy::DeterministicAction::Mean,
+            DeterministicArg::ExecutedMean => policy::DeterministicAction::ExecutedMean,
+        }
+    }
+}
+
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SimMode {
     /// the training model (linear drag)
@@ -85,6 +103,10 @@ pub struct EvalArgs {
     /// the frozen encoder artifact a pixel student was trained with
     #[arg(long)]
     pub encoder: Option<PathBuf>,
+    /// fly the policy's deterministic action as this instead of as its file says (teachers
+    /// written before 2026-12-17 say `mean`)
+    #[arg(long, value_enum)]
+    pub deterministic: Option<DeterministicArg>,
     #[command(flatten)]
     pub env: EnvArgs,
     /// number of trials (the paper uses 100)

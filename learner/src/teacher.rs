@@ -196,7 +196,9 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
 
     let (mut learner, mut state) = match opts.resume {
         Some(dir) => {
-            let learner = PpoLearner::load(dir, &opts.device)?;
+            let mut learner = PpoLearner::load(dir, &opts.device)?;
+            // The deterministic action is the config's, whatever the checkpoint was written with.
+            learner.set_deterministic(cfg.actor.deterministic);
             let p = dir.join("train.json");
             let bytes = fs::read(&p).map_err(|e| LearnerError::io(&p, e))?;
             let state: TrainState = serde_json::from_slice(&bytes).map_err(|e| LearnerError::Checkpoint {

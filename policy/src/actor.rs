@@ -6,6 +6,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 use sim::Rng;
 
+use crate::deterministic::DeterministicAction;
 use crate::error::PolicyError;
 use crate::init;
 use crate::net::{Net, NetConfig};
@@ -22,17 +23,34 @@ pub struct ActorConfig {
     pub init_log_std: f32,
     /// Normalise observations with running statistics before the network.
     pub normalize_obs: bool,
+    /// The deterministic action of evaluation and imitation labels (files and configs written
+    /// before it existed read as `mean`).
+    #[serde(default)]
+    pub deterministic: DeterministicAction,
 }
 
 impl ActorConfig {
-    /// The paper's teacher: MLP 2×256 on the privileged state.
+    /// The paper's teacher: MLP 2×256 on the privileged state. PPO learns its σ with the
+    /// simulator's clamp in the loop, so it acts deterministically at its executed mean.
     pub fn teacher(obs_dim: usize) -> Self {
-        Self { net: NetConfig::mlp(obs_dim), action_dim: 4, init_log_std: 0.0, normalize_obs: true }
+        Self {
+            net: NetConfig::mlp(obs_dim),
+            action_dim: 4,
+            init_log_std: 0.0,
+            normalize_obs: true,
+            deterministic: DeterministicAction::ExecutedMean,
+        }
     }
 
     /// The paper's corner student: TCN over `history` frames of 32 corner coordinates.
     pub fn student_corners(history: usize) -> Self {
-        Self { net: NetConfig::tcn_corners(history), action_dim: 4, init_log_std: 0.0, normalize_obs: true }
+        Self {
+            net: NetConfig::tcn_corners(history),
+            action_dim: 4,
+            init_log_std: 0.0,
+            normalize_obs: true,
+            deterministic: DeterministicAction::Mean,
+        }
     }
 
     pub fn obs_dim(&self) -> usize {

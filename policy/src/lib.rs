@@ -4,6 +4,8 @@
 //!   is a learned, state-independent vector. Its body is a [`Net`]: an MLP on flat features (the
 //!   paper's teacher, 2×256) or the TCN student (3 dilated causal conv layers over the last H
 //!   frames → 128-d embedding → 2-layer MLP).
+//! - [`DeterministicAction`]: whether the deterministic action is the Gaussian's centre or the
+//!   mean of the clamped action the simulator executes (PPO teachers).
 //! - [`Critic`]: a value network, usually an MLP on the privileged state.
 //! - [`encoder`]: the frozen image encoder of pixel students ([`FrameEncoder`], the compact CNN
 //!   [`FrozenEncoder`] and its versioned artifact file).
@@ -26,6 +28,7 @@ pub mod activation;
 pub mod actor;
 pub mod bytes;
 pub mod critic;
+pub mod deterministic;
 pub mod encoder;
 pub mod error;
 pub mod gaussian;
@@ -40,6 +43,7 @@ pub use activation::Activation;
 pub use actor::{Actor, ActorConfig};
 pub use bytes::{module_from_bytes, module_to_bytes};
 pub use critic::{Critic, CriticConfig};
+pub use deterministic::DeterministicAction;
 pub use encoder::{EncoderConfig, FrameEncoder, FrozenEncoder};
 pub use error::PolicyError;
 pub use net::{Net, NetConfig};

@@ -7,6 +7,7 @@ use sim::Rng;
 
 use crate::actor::{Actor, ActorConfig};
 use crate::bytes::{self, Reader};
+use crate::deterministic::{DeterministicAction, executed_mean};
 use crate::error::PolicyError;
 use crate::gaussian;
 use crate::normalizer::RunningNorm;
@@ -84,8 +85,16 @@ impl Policy {
         Ok(Tensor::from_data(TensorData::new(x, [n, d]), &self.device))
     }
 
-    /// Deterministic action means for `n` observations (evaluation; teacher labels for IL).
-    pub fn mean_actions(&self, obs: &[f32], n: usize, out: &mut [f32]) -> Result<(), PolicyError> {
+    /// The same policy acting deterministically by `mode` instead (a property of the file, not
+    /// of the weights: training and sampling do not depend on it).
+    pub fn with_deterministic(mut self, mode: DeterministicAction) -> Self {
+        self.config.deterministic = mode;
+        self
+    }
+
+    /// The Gaussian's centres (the tanh-squashed network output) for `n` observations: what
+    /// exploration samples around.
+    pub fn gaussian_means(&self, obs: &[f32], n: usize, out: &mut [f32]) -> Result<(), PolicyError> {
         PolicyError::check_len("actions", n * self.action_dim(), out.len())?;
         let mean = self.actor.mean(self.input_tensor(obs, n)?).into_data();
         let mean = mean.as_slice::<f32>().map_err(|e| PolicyError::Format(format!("mean: {e:?}")))?;
@@ -93,11 +102,31 @@ impl Policy {
         Ok(())
     }
 
+    /// Deterministic actions for `n` observations (evaluation; teacher labels for IL), as the
+    /// config's [`DeterministicAction`] defines them.
+    pub fn mean_actions(&self, obs: &[f32], n: usize, out: &mut [f32]) -> Result<(), PolicyError> {
+        self.gaussian_means(obs, n, out)?;
+        self.centres_to_deterministic(out);
+        Ok(())
+    }
+
+    fn centres_to_deterministic(&self, actions: &mut [f32]) {
+        if self.config.deterministic == DeterministicAction::ExecutedMean {
+            for row in actions.chunks_exact_mut(self.action_dim()) {
+                for (x, ls) in row.iter_mut().zip(&self.log_std) {
+                    *x = executed_mean(*x, ls.exp());
+                }
+            }
+        }
+    }
+
     /// Batched action selection for rollout workers.
     ///
-    /// With `explore = Some(rng)`: `a = mean + σ·ε`, ε ~ N(0, I) drawn from `rng` in row-major
-    /// order (so a seeded worker is reproducible), and `out_logp` gets `log π(a|o)`. With `None`:
-    /// the mean, and its log-density. Actions are not clamped here; the simulator clamps.
+    /// With `explore = Some(rng)`: `a = mean + σ·ε` around the [Gaussian's
+    /// centre](Self::gaussian_means), ε ~ N(0, I) drawn from `rng` in row-major order (so a
+    /// seeded worker is reproducible), and `out_logp` gets `log π(a|o)`. With `None`: the
+    /// [deterministic action](Self::mean_actions) and its log-density. Actions are not clamped
+    /// here; the simulator clamps.
     pub fn act(
         &self,
         obs: &[f32],
@@ -108,9 +137,9 @@ impl Policy {
     ) -> Result<(), PolicyError> {
         let a = self.action_dim();
         PolicyError::check_len("log-probs", n, out_logp.len())?;
-        self.mean_actions(obs, n, out_actions)?;
         match explore {
             Some(rng) => {
+                self.gaussian_means(obs, n, out_actions)?;
                 let mut eps = [0.0f32; 16];
                 let eps = if a <= eps.len() {
                     &mut eps[..a]
@@ -129,8 +158,15 @@ impl Policy {
                 }
             }
             None => {
-                let lp0 = gaussian::log_prob_from_eps(&[0.0; 16][..a.min(16)], &self.log_std);
-                out_logp.iter_mut().for_each(|l| *l = lp0);
+                let mut centres = vec![0.0f32; out_actions.len()];
+                self.gaussian_means(obs, n, &mut centres)?;
+                out_actions.copy_from_slice(&centres);
+                self.centres_to_deterministic(out_actions);
+                for ((row, c), lp) in
+                    out_actions.chunks_exact(a).zip(centres.chunks_exact(a)).zip(out_logp.iter_mut())
+                {
+                    *lp = gaussian::log_prob_cpu(row, c, &self.log_std);
+                }
             }
         }
         Ok(())

@@ -5,8 +5,8 @@ use policy::burn::module::Module;
 use policy::burn::optim::{AdamConfig, GradientsParams};
 use policy::burn::tensor::{Device, Tensor, TensorData};
 use policy::{
-    Activation, Actor, ActorConfig, Critic, CriticConfig, NetConfig, Policy, RunningNorm, TcnConfig,
-    TcnEncoder, gaussian,
+    Activation, Actor, ActorConfig, Critic, CriticConfig, DeterministicAction, NetConfig, Policy,
+    RunningNorm, TcnConfig, TcnEncoder, gaussian,
 };
 use sim::Rng;
 
@@ -175,7 +175,7 @@ fn gaussian_log_prob_matches_cpu_and_sampling_matches_std() {
     let mut rng = Rng::new(11);
     p.act(&obs, n, Some(&mut rng), &mut acts, &mut logp).unwrap();
     let mut mean = vec![0.0; 4];
-    p.mean_actions(&obs[..6], 1, &mut mean).unwrap();
+    p.gaussian_means(&obs[..6], 1, &mut mean).unwrap();
     // Empirical std of the exploration noise ≈ exp(-0.7).
     for a in 0..4 {
         let var: f64 = (0..n).map(|i| ((acts[i * 4 + a] - mean[a]) as f64).powi(2)).sum::<f64>() / n as f64;
@@ -193,10 +193,43 @@ fn gaussian_log_prob_matches_cpu_and_sampling_matches_std() {
     let ent = to_vec(gaussian::entropy(p.actor().log_std()))[0];
     let want = 4.0 * (0.5 + gaussian::HALF_LN_2PI - 0.7);
     assert!((ent - want).abs() < 1e-5);
-    // Deterministic mode returns the mean.
+    // Deterministic mode returns the deterministic action, with its density.
     let mut det = vec![0.0; 4];
     p.act(&obs[..6], 1, None, &mut det, &mut logp[..1]).unwrap();
-    assert_eq!(det, mean);
+    let mut want = vec![0.0; 4];
+    p.mean_actions(&obs[..6], 1, &mut want).unwrap();
+    assert_eq!(det, want);
+    assert!((logp[0] - gaussian::log_prob_cpu(&det, &mean, p.log_std())).abs() < 1e-6);
+}
+
+/// A teacher acts at the mean of its clamped Gaussian, a student at the Gaussian's centre; the
+/// choice travels with the policy bytes, and files written before it existed read as the centre.
+#[test]
+fn the_deterministic_action_is_the_configs() {
+    let d = dev();
+    let obs = data(5 * 34, 12);
+    let teacher = Policy::new(&ActorConfig::teacher(34), 2, &d).unwrap();
+    assert_eq!(teacher.config().deterministic, DeterministicAction::ExecutedMean);
+    assert_eq!(ActorConfig::student_corners(4).deterministic, DeterministicAction::Mean);
+    let (mut centre, mut det) = (vec![0.0; 20], vec![0.0; 20]);
+    teacher.gaussian_means(&obs, 5, &mut centre).unwrap();
+    teacher.mean_actions(&obs, 5, &mut det).unwrap();
+    let sigma = teacher.log_std()[0].exp(); // init_log_std 0: σ = 1 on every dim
+    for (c, x) in centre.iter().zip(&det) {
+        assert_eq!(*x, policy::deterministic::executed_mean(*c, sigma));
+    }
+    assert!(centre != det, "σ = 1 pulls every action towards 0");
+    let loaded = Policy::from_bytes(&teacher.to_bytes().unwrap(), &d).unwrap();
+    let mut again = vec![0.0; 20];
+    loaded.mean_actions(&obs, 5, &mut again).unwrap();
+    assert_eq!(again, det);
+    let as_mean = loaded.with_deterministic(DeterministicAction::Mean);
+    as_mean.mean_actions(&obs, 5, &mut again).unwrap();
+    assert_eq!(again, centre);
+    let mut old = serde_json::to_value(ActorConfig::teacher(34)).unwrap();
+    old.as_object_mut().unwrap().remove("deterministic");
+    let old: ActorConfig = serde_json::from_value(old).unwrap();
+    assert_eq!(old.deterministic, DeterministicAction::Mean);
 }
 
 /// A 2×64 MLP must fit a smooth 3-D → 2-D function closely within a few hundred Adam steps:

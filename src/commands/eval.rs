@@ -54,8 +54,12 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let report = match (&a.policy, a.pilot) {
         (Some(p), _) => {
             let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
-            let policy = Policy::from_bytes(&bytes, &Device::flex())
+            let mut policy = Policy::from_bytes(&bytes, &Device::flex())
                 .with_context(|| format!("{} is not a policy", p.display()))?;
+            if let Some(mode) = a.deterministic {
+                policy = policy.with_deterministic(mode.into());
+            }
+            println!("action    deterministic = {:?}", policy.config().deterministic);
             let input = policy_input(&policy, a.obs.into(), a.encoder.as_deref(), &mut env_cfg)?;
             evaluate_policy(&policy, input, &env_cfg, track.clone(), &eval)?
         }

@@ -172,6 +172,12 @@ impl PpoLearner {
         &self.actor_cfg
     }
 
+    /// How published policies act deterministically; no effect on training, so a resumed run
+    /// may change it.
+    pub fn set_deterministic(&mut self, mode: policy::DeterministicAction) {
+        self.actor_cfg.deterministic = mode;
+    }
+
     pub fn critic_config(&self) -> &CriticConfig {
         &self.critic_cfg
     }
