@@ -5,8 +5,8 @@
 //! a bound — a racing teacher's collective sits at ≈ 1 most of the time — the action the env
 //! executes on average, `E[clamp(μ + σ·ε)]`, is pulled inside the bound by up to ≈ 0.4σ, so a PPO
 //! policy has learned to fly *that* average, not μ. Flying μ itself then over-commits: the
-//! Figure 8 teacher of docs/results.md crashes in 87 % of 50-s flights at μ and in none at its
-//! executed mean (its σ ≈ 0.2). [`DeterministicAction::ExecutedMean`] evaluates the clamped
+//! Figure 8 teacher of docs/results.md crashed in 61 of 70 ended 50-s flights at μ and in none of
+//! 32 at its executed mean (its σ ≈ 0.2). [`DeterministicAction::ExecutedMean`] evaluates the clamped
 //! Gaussian's mean in closed form; it is right for policies whose σ was *learned* by PPO with the
 //! clamp in the loop (teachers), and wrong for imitation students, whose σ was never trained.
 
