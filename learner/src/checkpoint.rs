@@ -46,6 +46,16 @@ fn bad(path: &Path, reason: impl ToString) -> LearnerError {
     LearnerError::Checkpoint { path: path.display().to_string(), reason: reason.to_string() }
 }
 
+/// Write one file atomically (a sibling `.tmp` + rename), creating its directory.
+pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> {
+    if let Some(p) = path.parent() {
+        fs::create_dir_all(p).map_err(|e| LearnerError::io(p, e))?;
+    }
+    let tmp = path.with_extension("tmp");
+    write(&tmp, bytes)?;
+    fs::rename(&tmp, path).map_err(|e| LearnerError::io(path, e))
+}
+
 /// Write `files` into `dir` atomically (temp dir + rename).
 pub fn write_dir_atomic(dir: &Path, files: &[(&str, Vec<u8>)]) -> Result<(), LearnerError> {
     let name = dir

@@ -4,7 +4,8 @@
 //! update — with the in-process [`VecEnvSource`]. It writes, under `out_dir` when given:
 //! `config.toml` (the resolved config), `metrics.jsonl` (one line per iteration, CleanRL metric
 //! names), `checkpoint/` (see [`crate::checkpoint`]; replaced every `checkpoint_every`
-//! iterations and at the end) and `policy.bin` (the final teacher).
+//! iterations and at the end), `policy.bin` (the final teacher) and, when periodic evaluation is
+//! on, `best_policy.bin` + `best.json` (the best-evaluated teacher so far, see [`BestSoFar`]).
 
 use std::fs;
 use std::io::Write;
@@ -16,7 +17,7 @@ use policy::{ActorConfig, CriticConfig, Policy};
 use serde::{Deserialize, Serialize};
 use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, TEACHER_OBS_DIM, Track, VecEnv};
 
-use crate::checkpoint::write_dir_atomic;
+use crate::checkpoint::{write_dir_atomic, write_file_atomic};
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
 use crate::ppo::{PpoConfig, PpoLearner, UpdateStats};
@@ -157,6 +158,8 @@ pub struct TeacherOutcome {
     pub iterations: u64,
     pub wall_s: f64,
     pub final_eval: Option<EvalReport>,
+    /// The best periodic evaluation (its policy is `best_policy.bin`); `None` without any.
+    pub best: Option<BestSoFar>,
 }
 
 /// Counters a resumed run continues from (saved as `train.json` inside the checkpoint).
@@ -166,6 +169,31 @@ struct TrainState {
     env_steps: u64,
     wall_s: f64,
     source_rng: [u64; 4],
+    /// Absent in checkpoints written before the best-so-far policy existed.
+    #[serde(default)]
+    best: Option<BestSoFar>,
+}
+
+/// The best periodic evaluation of a run, kept because PPO can collapse late (a Kidney run lost
+/// a lapping policy at 13M of 25M steps, and its single rolling checkpoint with it). Ranked by
+/// success rate, then mean return; ties keep the earlier policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BestSoFar {
+    pub iteration: u64,
+    pub env_steps: u64,
+    pub success_rate: f64,
+    pub mean_return: f64,
+}
+
+impl BestSoFar {
+    fn of(iteration: u64, env_steps: u64, r: &EvalReport) -> Self {
+        Self { iteration, env_steps, success_rate: r.success_rate, mean_return: r.mean_return }
+    }
+
+    /// Whether `self` ranks strictly above `other`.
+    pub fn beats(&self, other: &Self) -> bool {
+        (self.success_rate, self.mean_return) > (other.success_rate, other.mean_return)
+    }
 }
 
 /// Options that are not part of the experiment's definition.
@@ -303,8 +331,13 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
         let want_eval =
             cfg.eval.trials > 0 && cfg.eval_every > 0 && state.iteration % cfg.eval_every as u64 == 0;
         let eval = if want_eval {
-            let r =
-                evaluate_policy(&learner.policy()?, ActorInput::Teacher, &env_cfg, track.clone(), &cfg.eval)?;
+            let policy = learner.policy()?;
+            let r = evaluate_policy(&policy, ActorInput::Teacher, &env_cfg, track.clone(), &cfg.eval)?;
+            let candidate = BestSoFar::of(state.iteration, state.env_steps, &r);
+            if state.best.as_ref().is_none_or(|b| candidate.beats(b)) {
+                save_best(opts.out_dir, &policy, &candidate)?;
+                state.best = Some(candidate);
+            }
             last_eval = Some(r.clone());
             Some(strip_evaluation_episodes(r))
         } else {
@@ -368,12 +401,33 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
         iterations: state.iteration,
         wall_s: state.wall_s,
         final_eval,
+        best: state.best,
     })
+}
+
+/// Write `best_policy.bin` and `best.json` (each atomically, so a kill leaves the previous pair).
+fn save_best(out_dir: Option<&Path>, policy: &Policy, best: &BestSoFar) -> Result<(), LearnerError> {
+    let Some(dir) = out_dir else {
+        return Ok(());
+    };
+    let json = serde_json::to_vec_pretty(best)
+        .map_err(|e| LearnerError::Checkpoint { path: "best.json".into(), reason: e.to_string() })?;
+    write_file_atomic(&dir.join("best_policy.bin"), &policy.to_bytes()?)?;
+    write_file_atomic(&dir.join("best.json"), &json)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn best_so_far_ranks_success_rate_first_then_return() {
+        let b =
+            |success_rate, mean_return| BestSoFar { iteration: 0, env_steps: 0, success_rate, mean_return };
+        assert!(b(90.0, 10.0).beats(&b(80.0, 500.0)));
+        assert!(b(90.0, 11.0).beats(&b(90.0, 10.0)));
+        assert!(!b(90.0, 10.0).beats(&b(90.0, 10.0)), "a tie keeps the earlier policy");
+    }
 
     /// The shipped robust-teacher stage parses, is valid, and changes only what it says: the
     /// budget, the evaluation cadence and the training-time actuation noise.

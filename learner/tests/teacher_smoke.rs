@@ -156,3 +156,45 @@ fn bad_batches_are_rejected_before_training() {
     assert!(l.update(&stray).is_err(), "final obs for a step that was not truncated");
     assert_eq!(l.version(), 1, "rejected batches do not advance the version");
 }
+
+/// With periodic evaluation the run keeps the best-evaluated policy beside the final one, and a
+/// resumed run only replaces it with a better one.
+#[test]
+fn periodic_evaluation_keeps_the_best_policy_so_far() {
+    let dir = tmp("teacher-best");
+    let cfg = TeacherConfig { eval_every: 1, ..tiny() };
+    let mut evals = Vec::new();
+    let mut cb = |r: &learner::teacher::IterationReport| {
+        let e = r.eval.as_ref().expect("evaluated every iteration");
+        evals.push((r.iteration, e.success_rate, e.mean_return));
+    };
+    let opts = TrainOptions { out_dir: Some(&dir), resume: None, device: Device::flex(), on_iteration: None };
+    train(&cfg, TrainOptions { on_iteration: Some(&mut cb), ..opts }).unwrap();
+    let read_best = || -> learner::teacher::BestSoFar {
+        serde_json::from_slice(&std::fs::read(dir.join("best.json")).unwrap()).unwrap()
+    };
+    let best = read_best();
+    let top = evals.iter().fold(evals[0], |a, &b| if (b.1, b.2) > (a.1, a.2) { b } else { a });
+    assert_eq!((best.iteration, best.success_rate, best.mean_return), top);
+    let bytes = std::fs::read(dir.join("best_policy.bin")).unwrap();
+    policy::Policy::from_bytes(&bytes, &Device::flex()).unwrap();
+
+    let more = TeacherConfig { total_steps: cfg.total_steps + 2 * 8 * 16, ..cfg.clone() };
+    let mut later = Vec::new();
+    let mut cb = |r: &learner::teacher::IterationReport| {
+        let e = r.eval.as_ref().unwrap();
+        later.push((r.iteration, e.success_rate, e.mean_return));
+    };
+    let resume = dir.join("checkpoint");
+    let opts = TrainOptions {
+        out_dir: Some(&dir),
+        resume: Some(&resume),
+        device: Device::flex(),
+        on_iteration: None,
+    };
+    train(&more, TrainOptions { on_iteration: Some(&mut cb), ..opts }).unwrap();
+    let after = read_best();
+    let top = later.iter().fold(top, |a, &b| if (b.1, b.2) > (a.1, a.2) { b } else { a });
+    assert_eq!((after.iteration, after.success_rate, after.mean_return), top);
+    let _ = std::fs::remove_dir_all(&dir);
+}

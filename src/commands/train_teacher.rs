@@ -1,6 +1,7 @@
 //! `bootfly train teacher`: Phase I in this process — PPO on the privileged state on one track
 //! (`learner::teacher::train`, rayon over the envs), into a run directory with `config.toml`,
-//! `metrics.jsonl`, `checkpoint/` (resumable), `policy.bin` and the final `eval.json`.
+//! `metrics.jsonl`, `checkpoint/` (resumable), `policy.bin`, the final `eval.json` and, with
+//! `eval_every > 0`, the best-evaluated `best_policy.bin` + `best.json`.
 
 use std::path::PathBuf;
 
@@ -82,6 +83,16 @@ pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
     );
     if let Some(ev) = outcome.final_eval {
         println!("final eval: {}", ev.summary());
+    }
+    if let Some(b) = &outcome.best {
+        println!(
+            "best periodic eval: iteration {} ({} env steps), SR {:.1} %, return {:.1}; wrote {}",
+            b.iteration,
+            b.env_steps,
+            b.success_rate,
+            b.mean_return,
+            out.join("best_policy.bin").display()
+        );
     }
     Ok(())
 }

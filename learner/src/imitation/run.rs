@@ -15,7 +15,7 @@ use policy::{ActorConfig, Policy};
 use serde::{Deserialize, Serialize};
 use sim::{EnvConfig, EvalReport, Rng, Track};
 
-use crate::checkpoint::write_dir_atomic;
+use crate::checkpoint::{write_dir_atomic, write_file_atomic};
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
 use crate::imitation::aux_target;
@@ -78,15 +78,6 @@ pub struct IlOutcome {
 
 fn data_path(dir: &Path, round: usize) -> PathBuf {
     dir.join("data").join(format!("round-{round:03}.bin"))
-}
-
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> {
-    if let Some(p) = path.parent() {
-        fs::create_dir_all(p).map_err(|e| LearnerError::io(p, e))?;
-    }
-    let tmp = path.with_extension("tmp");
-    fs::write(&tmp, bytes).map_err(|e| LearnerError::io(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| LearnerError::io(path, e))
 }
 
 fn json_err(path: &str, e: impl ToString) -> LearnerError {
@@ -205,7 +196,7 @@ pub fn run_imitation_with(
         let mut mix = Rng::derive(s.seed, 0xda99_1000 + r as u64);
         let out = source.collect_round(r, &spec, s.teacher, &trainer, &mut mix)?;
         if let Some(dir) = s.dir {
-            write_atomic(&data_path(dir, r), &out.data.to_bytes())?;
+            write_file_atomic(&data_path(dir, r), &out.data.to_bytes())?;
         }
         data.append(&out.data)?;
         st.env_steps += out.data.len() as u64;
@@ -312,7 +303,7 @@ pub fn run_imitation_with(
 
     let policy = trainer.policy()?;
     if let Some(dir) = s.dir {
-        write_atomic(&dir.join("student.bin"), &policy.to_bytes()?)?;
+        write_file_atomic(&dir.join("student.bin"), &policy.to_bytes()?)?;
         if !cfg.keep_data {
             let d = dir.join("data");
             if d.exists() {
