@@ -176,7 +176,10 @@ struct TrainState {
 
 /// The best periodic evaluation of a run, kept because PPO can collapse late (a Kidney run lost
 /// a lapping policy at 13M of 25M steps, and its single rolling checkpoint with it). Ranked by
-/// success rate, then mean return; ties keep the earlier policy.
+/// mean return, what PPO maximises: it grows with every gate flown and loses the rest of the
+/// episode at a crash. Not by success rate, which counts a hover to the time limit as a success
+/// (a Kidney run scored SR 40 % with return 14.7 at 1.2M steps, before it could lap). Ties keep
+/// the earlier policy.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BestSoFar {
     pub iteration: u64,
@@ -192,7 +195,7 @@ impl BestSoFar {
 
     /// Whether `self` ranks strictly above `other`.
     pub fn beats(&self, other: &Self) -> bool {
-        (self.success_rate, self.mean_return) > (other.success_rate, other.mean_return)
+        self.mean_return > other.mean_return
     }
 }
 
@@ -421,12 +424,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn best_so_far_ranks_success_rate_first_then_return() {
+    fn best_so_far_ranks_by_return_not_by_success_rate() {
         let b =
             |success_rate, mean_return| BestSoFar { iteration: 0, env_steps: 0, success_rate, mean_return };
-        assert!(b(90.0, 10.0).beats(&b(80.0, 500.0)));
+        assert!(b(39.0, 537.0).beats(&b(40.0, 14.7)), "lapping beats hovering to the time limit");
         assert!(b(90.0, 11.0).beats(&b(90.0, 10.0)));
-        assert!(!b(90.0, 10.0).beats(&b(90.0, 10.0)), "a tie keeps the earlier policy");
+        assert!(!b(100.0, 10.0).beats(&b(90.0, 10.0)), "a tie keeps the earlier policy");
     }
 
     /// The shipped robust-teacher stage parses, is valid, and changes only what it says: the

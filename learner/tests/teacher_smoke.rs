@@ -174,7 +174,7 @@ fn periodic_evaluation_keeps_the_best_policy_so_far() {
         serde_json::from_slice(&std::fs::read(dir.join("best.json")).unwrap()).unwrap()
     };
     let best = read_best();
-    let top = evals.iter().fold(evals[0], |a, &b| if (b.1, b.2) > (a.1, a.2) { b } else { a });
+    let top = evals.iter().fold(evals[0], |a, &b| if b.2 > a.2 { b } else { a });
     assert_eq!((best.iteration, best.success_rate, best.mean_return), top);
     let bytes = std::fs::read(dir.join("best_policy.bin")).unwrap();
     policy::Policy::from_bytes(&bytes, &Device::flex()).unwrap();
@@ -194,7 +194,7 @@ fn periodic_evaluation_keeps_the_best_policy_so_far() {
     };
     train(&more, TrainOptions { on_iteration: Some(&mut cb), ..opts }).unwrap();
     let after = read_best();
-    let top = later.iter().fold(top, |a, &b| if (b.1, b.2) > (a.1, a.2) { b } else { a });
+    let top = later.iter().fold(top, |a, &b| if b.2 > a.2 { b } else { a });
     assert_eq!((after.iteration, after.success_rate, after.mean_return), top);
     let _ = std::fs::remove_dir_all(&dir);
 }
