@@ -432,6 +432,22 @@ mod tests {
         assert!(!b(100.0, 10.0).beats(&b(90.0, 10.0)), "a tie keeps the earlier policy");
     }
 
+    /// The shipped Kidney recipe changes only what its header says (track, perception weight,
+    /// target KL, evaluation cadence) and keeps the teacher's PPO epochs and minibatches.
+    #[test]
+    fn the_kidney_teacher_config_changes_only_what_it_says() {
+        let cfg: TeacherConfig = toml::from_str(include_str!("../../configs/teacher-kidney.toml")).unwrap();
+        cfg.validate().unwrap();
+        let d = TeacherConfig::default();
+        assert_eq!((cfg.env.track.as_str(), cfg.env.reward.perception), ("kidney", 0.005));
+        assert_eq!(cfg.ppo.target_kl, Some(0.03));
+        let mut reset = TeacherConfig { eval_every: d.eval_every, eval: d.eval.clone(), ..cfg };
+        reset.env.track = d.env.track.clone();
+        reset.env.reward.perception = d.env.reward.perception;
+        reset.ppo.target_kl = d.ppo.target_kl;
+        assert_eq!(reset, d);
+    }
+
     /// The shipped robust-teacher stage parses, is valid, and changes only what it says: the
     /// budget, the evaluation cadence and the training-time actuation noise.
     #[test]
