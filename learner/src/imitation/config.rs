@@ -17,6 +17,19 @@ pub enum IlMethod {
     Dagger,
 }
 
+/// What the student's action regression minimises.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ActionLoss {
+    /// Mean squared error per action component (the paper's text: "mean square error").
+    #[default]
+    Mse,
+    /// Mean Euclidean norm ‖π_student − π_teacher‖ per sample (the paper's equation, which has no
+    /// square). Its gradient does not vanish as an error gets small, so small corrections keep
+    /// their weight against large ones.
+    Norm,
+}
+
 /// Phase II. The budget is in env steps; the paper's "5M samples, batch 512, ~100 epochs, lr
 /// 1e-3 → 1e-5 over the first 50 epochs" maps to `total_steps = 5e6`, `batch_size = 512`,
 /// `epochs = 100`, `lr_decay_fraction = 0.5`.
@@ -52,6 +65,8 @@ pub struct ImitationConfig {
     /// data, and most of the gradient steps, since steps follow the aggregate's size — train at
     /// `lr_end` only (10 rounds, fraction 0.5: rounds 7–10 at 1e-5).
     pub lr_per_round: bool,
+    /// The regression loss (logs report the MSE either way, so runs compare).
+    pub loss: ActionLoss,
     /// Global gradient-norm clip (≤ 0: off).
     pub max_grad_norm: f32,
     /// Weight of the auxiliary loss that regresses the privileged attitude, velocity and body
@@ -84,6 +99,7 @@ impl Default for ImitationConfig {
             lr_end: 1e-5,
             lr_decay_fraction: 0.5,
             lr_per_round: false,
+            loss: ActionLoss::Mse,
             max_grad_norm: 10.0,
             aux_weight: 0.0,
             threads: 2,

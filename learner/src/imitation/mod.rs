@@ -21,7 +21,7 @@ pub mod schedule;
 pub mod trainer;
 
 pub use collect::{CollectOutput, CollectSpec, collect};
-pub use config::{IlMethod, ImitationConfig};
+pub use config::{ActionLoss, IlMethod, ImitationConfig};
 pub use dataset::{EpisodeRecorder, FrameDataset};
 pub use expert::Expert;
 pub use run::{

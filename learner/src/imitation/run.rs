@@ -145,7 +145,8 @@ pub fn run_imitation_with(
     let resume_from = ckpt.as_ref().filter(|c| s.resume && c.join("state.json").is_file());
     let (mut trainer, mut st, mut data) = match resume_from {
         Some(c) => {
-            let trainer = StudentTrainer::load(c, &s.device, cfg.threads, cfg.max_grad_norm, cfg.aux_weight)?;
+            let trainer = StudentTrainer::load(c, &s.device, cfg.threads, cfg.max_grad_norm, cfg.aux_weight)?
+                .with_loss(cfg.loss);
             let st = read_state(c)?;
             let dir = s.dir.expect("resume has a dir");
             let mut data = new_dataset();
@@ -164,7 +165,8 @@ pub fn run_imitation_with(
                 cfg.threads,
                 cfg.max_grad_norm,
                 cfg.aux_weight,
-            )?;
+            )?
+            .with_loss(cfg.loss);
             let st = IlState { shuffle_rng: Rng::derive(s.seed, 0x5bad_0001).state(), ..IlState::default() };
             (trainer, st, new_dataset())
         }

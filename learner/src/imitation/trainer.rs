@@ -1,4 +1,5 @@
-//! Supervised regression of the student's action mean onto the teacher's actions (MSE), with
+//! Supervised regression of the student's action mean onto the teacher's actions (MSE, or the
+//! per-sample Euclidean norm of [`ActionLoss::Norm`]), with
 //! Adam, gradient-norm clipping and the student's (frozen) input statistics; optionally with the
 //! auxiliary odometry loss on the TCN embedding ([`crate::imitation::aux_target`]).
 
@@ -15,6 +16,7 @@ use sim::Rng;
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::imitation::aux_target::{self, AUX_DIM};
+use crate::imitation::config::ActionLoss;
 use crate::imitation::dataset::FrameDataset;
 use crate::imitation::parallel::{shard_copy, sharded_grads};
 use crate::ppo::grad::clip_global_norm;
@@ -48,6 +50,7 @@ pub struct StudentTrainer {
     cfg: ActorConfig,
     model: Imitator,
     aux_weight: f32,
+    loss: ActionLoss,
     opt: ModuleOptimizer,
     norm: RunningNorm,
     device: Device,
@@ -125,6 +128,7 @@ impl StudentTrainer {
             // panics in burn 0.22.
             model: model.valid().to_device(&train).train(),
             aux_weight,
+            loss: ActionLoss::Mse,
             opt,
             norm,
             device: train,
@@ -167,7 +171,13 @@ impl StudentTrainer {
         Ok(())
     }
 
-    /// One Adam step on the MSE between the student's mean action and the labels' actions (plus
+    /// Minimise `loss` instead of the MSE (the default).
+    pub fn with_loss(mut self, loss: ActionLoss) -> Self {
+        self.loss = loss;
+        self
+    }
+
+    /// One Adam step on the MSE (or [`ActionLoss::Norm`]) between the student's mean action and the labels' actions (plus
     /// the weighted auxiliary MSE) for `rows` raw windows; returns the losses before the step.
     pub fn step(
         &mut self,
@@ -192,7 +202,7 @@ impl StudentTrainer {
         } else {
             windows
         };
-        let (model, device, weight) = (&self.model, &self.device, self.aux_weight);
+        let (model, device, weight, kind) = (&self.model, &self.device, self.aux_weight, self.loss);
         let sharded = self.threads > 1 && rows > 1;
         let (mut grads, [action, aux]) = sharded_grads(model, rows, self.threads, |r| {
             let local;
@@ -210,8 +220,14 @@ impl StudentTrainer {
                 device,
             );
             let (mean, embed) = model.actor.mean_and_embedding(xs);
-            let action = (mean - ys.clone().narrow(1, 0, a)).square().mean();
-            let action_value = action.clone().into_scalar::<f32>() as f64;
+            let squared = (mean - ys.clone().narrow(1, 0, a)).square();
+            let mse = squared.clone().mean();
+            let action_value = mse.clone().into_scalar::<f32>() as f64;
+            let action = match kind {
+                ActionLoss::Mse => mse,
+                // The epsilon keeps the gradient of √ finite at a perfect fit.
+                ActionLoss::Norm => squared.sum_dim(1).add_scalar(1e-8).sqrt().mean(),
+            };
             let (loss, aux_value) = match (&model.aux, embed) {
                 (Some(head), Some(e)) => {
                     let aux = (head.forward(e) - ys.narrow(1, a, AUX_DIM)).square().mean();
@@ -328,6 +344,17 @@ mod tests {
     /// predicting their mean: the regression is wired end to end (windows → TCN → tanh → MSE → Adam).
     #[test]
     fn overfits_a_tiny_dataset() {
+        overfit(ActionLoss::Mse);
+    }
+
+    /// The paper's norm loss trains the same student to the same fit (the reported loss stays
+    /// the MSE, so the bar is the same).
+    #[test]
+    fn overfits_a_tiny_dataset_with_the_norm_loss() {
+        overfit(ActionLoss::Norm);
+    }
+
+    fn overfit(loss: ActionLoss) {
         let h = 4;
         let cfg = small_student(h, vec![64, 64]);
         let mut rng = Rng::new(5);
@@ -346,7 +373,7 @@ mod tests {
         let baseline =
             l.iter().enumerate().map(|(i, y)| (y - mean[i % 4]).powi(2)).sum::<f32>() / l.len() as f32;
 
-        let mut t = StudentTrainer::new(&cfg, 1, &Device::flex(), 2, 1.0, 0.0).unwrap();
+        let mut t = StudentTrainer::new(&cfg, 1, &Device::flex(), 2, 1.0, 0.0).unwrap().with_loss(loss);
         t.fit_normalizer(&data, &idx, h).unwrap();
         assert!(t.norm().frozen);
         let first = t.loss(&w, &l, 16).unwrap();
