@@ -441,7 +441,7 @@ mod tests {
         let d = TeacherConfig::default();
         assert_eq!((cfg.env.track.as_str(), cfg.env.reward.perception), ("kidney", 0.005));
         assert_eq!(cfg.ppo.target_kl, Some(0.03));
-        let mut reset = TeacherConfig { eval_every: d.eval_every, eval: d.eval.clone(), ..cfg };
+        let mut reset = TeacherConfig { eval_every: d.eval_every, eval: d.eval, ..cfg };
         reset.env.track = d.env.track.clone();
         reset.env.reward.perception = d.env.reward.perception;
         reset.ppo.target_kl = d.ppo.target_kl;
