@@ -34,6 +34,7 @@ pub mod gae;
 pub mod imitation;
 pub mod metrics;
 pub mod observe;
+pub mod overlay;
 pub mod pipeline;
 pub mod ppo;
 pub mod reward_norm;

@@ -37,6 +37,8 @@ pub struct TeacherConfig {
     pub seed: u64,
     /// Linear decay of both learning rates to 0 over the budget (CleanRL `anneal_lr`).
     pub anneal_lr: bool,
+    /// A partial `[ppo]` table overlays the teacher's PPO settings (see [`crate::overlay`]).
+    #[serde(deserialize_with = "teacher_ppo")]
     pub ppo: PpoConfig,
     pub actor: ActorConfig,
     pub critic: CriticConfig,
@@ -72,6 +74,10 @@ impl Default for TeacherConfig {
             action_noise: ActionNoise::default(),
         }
     }
+}
+
+fn teacher_ppo<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PpoConfig, D::Error> {
+    crate::overlay::overlay(d, TeacherConfig::default().ppo)
 }
 
 impl TeacherConfig {
@@ -430,6 +436,19 @@ mod tests {
         assert!(b(39.0, 537.0).beats(&b(40.0, 14.7)), "lapping beats hovering to the time limit");
         assert!(b(90.0, 11.0).beats(&b(90.0, 10.0)));
         assert!(!b(100.0, 10.0).beats(&b(90.0, 10.0)), "a tie keeps the earlier policy");
+    }
+
+    /// A partial `[ppo]` table changes the keys it names and keeps the teacher's epochs and
+    /// minibatches (not `PpoConfig::default()`'s); a misspelt key still fails, by name.
+    #[test]
+    fn a_partial_ppo_table_keeps_the_teacher_defaults() {
+        let cfg: TeacherConfig = toml::from_str("[ppo]\ntarget_kl = 0.02\n").unwrap();
+        let d = TeacherConfig::default();
+        assert_eq!((cfg.ppo.epochs, cfg.ppo.minibatches), (d.ppo.epochs, d.ppo.minibatches));
+        assert_ne!(d.ppo.epochs, PpoConfig::default().epochs, "the test needs the defaults to differ");
+        assert_eq!(cfg.ppo, PpoConfig { target_kl: Some(0.02), ..d.ppo });
+        let err = toml::from_str::<TeacherConfig>("[ppo]\nepoch = 3\n").unwrap_err();
+        assert!(err.to_string().contains("unknown field `epoch`"), "{err}");
     }
 
     /// The shipped Kidney recipe changes only what its header says (track, perception weight,

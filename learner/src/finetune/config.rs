@@ -40,6 +40,8 @@ pub struct FinetuneConfig {
     pub rollout_steps: usize,
     /// The phase-I PPO settings: used as they are by `vanilla` and `scratch`; `ours` and
     /// `pirlnav` take epochs, minibatches, γ, λ, … from here and set rates and ε themselves.
+    /// A partial `[ppo]` table overlays this struct's default (see [`crate::overlay`]).
+    #[serde(deserialize_with = "finetune_ppo")]
     pub ppo: PpoConfig,
     /// Linear decay of the learning rates to 0 over the budget (`vanilla`, `scratch`; as phase I).
     pub anneal_lr: bool,
@@ -58,6 +60,10 @@ pub struct FinetuneConfig {
     /// from a seed derived from the segment), which is what makes a resumed run identical to an
     /// uninterrupted one.
     pub checkpoint_every: usize,
+}
+
+fn finetune_ppo<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PpoConfig, D::Error> {
+    crate::overlay::overlay(d, FinetuneConfig::default().ppo)
 }
 
 impl Default for FinetuneConfig {
@@ -112,5 +118,23 @@ impl FinetuneConfig {
             // with the same ε would throttle exactly the critic warm-up both methods rely on.
             RlMethod::Ours | RlMethod::Pirlnav => PpoConfig { clip_value_loss: false, ..self.ppo.clone() },
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A partial `[ppo]` table overlays the fine-tuning defaults, not `PpoConfig::default()`'s.
+    #[test]
+    fn a_partial_ppo_table_keeps_the_finetune_defaults() {
+        let cfg: FinetuneConfig = toml::from_str("[ppo]\nclip = 0.1\n").unwrap();
+        let d = FinetuneConfig::default();
+        assert_ne!(
+            d.ppo.minibatches,
+            PpoConfig::default().minibatches,
+            "the test needs the defaults to differ"
+        );
+        assert_eq!(cfg.ppo, PpoConfig { clip: 0.1, ..d.ppo });
     }
 }
