@@ -238,10 +238,16 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
             learner.set_deterministic(cfg.actor.deterministic);
             let p = dir.join("train.json");
             let bytes = fs::read(&p).map_err(|e| LearnerError::io(&p, e))?;
-            let state: TrainState = serde_json::from_slice(&bytes).map_err(|e| LearnerError::Checkpoint {
-                path: p.display().to_string(),
-                reason: e.to_string(),
+            let mut state: TrainState = serde_json::from_slice(&bytes).map_err(|e| {
+                LearnerError::Checkpoint { path: p.display().to_string(), reason: e.to_string() }
             })?;
+            // A best found after the last checkpoint is on disk only; do not let a worse one
+            // overwrite it.
+            if let Some(on_disk) = opts.out_dir.and_then(read_best)
+                && state.best.as_ref().is_none_or(|b| on_disk.beats(b))
+            {
+                state.best = Some(on_disk);
+            }
             (learner, state)
         }
         None => (
@@ -412,6 +418,11 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
         final_eval,
         best: state.best,
     })
+}
+
+/// `best.json` of a run directory, if it has a readable one.
+fn read_best(dir: &Path) -> Option<BestSoFar> {
+    serde_json::from_slice(&fs::read(dir.join("best.json")).ok()?).ok()
 }
 
 /// Write `best_policy.bin` and `best.json` (each atomically, so a kill leaves the previous pair).

@@ -196,5 +196,21 @@ fn periodic_evaluation_keeps_the_best_policy_so_far() {
     let after = read_best();
     let top = later.iter().fold(top, |a, &b| if b.2 > a.2 { b } else { a });
     assert_eq!((after.iteration, after.success_rate, after.mean_return), top);
+
+    // A best written after the last checkpoint (kill between the two) is not overwritten by a
+    // worse evaluation of the resumed run.
+    let newer =
+        learner::teacher::BestSoFar { iteration: 999, env_steps: 0, success_rate: 0.0, mean_return: 1e9 };
+    std::fs::write(dir.join("best.json"), serde_json::to_vec(&newer).unwrap()).unwrap();
+    let again = TeacherConfig { total_steps: more.total_steps + 8 * 16, ..cfg.clone() };
+    let opts = TrainOptions {
+        out_dir: Some(&dir),
+        resume: Some(&resume),
+        device: Device::flex(),
+        on_iteration: None,
+    };
+    let out = train(&again, opts).unwrap();
+    assert_eq!(read_best(), newer);
+    assert_eq!(out.best, Some(newer));
     let _ = std::fs::remove_dir_all(&dir);
 }
