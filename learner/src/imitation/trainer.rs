@@ -177,8 +177,9 @@ impl StudentTrainer {
         self
     }
 
-    /// One Adam step on the MSE (or [`ActionLoss::Norm`]) between the student's mean action and the labels' actions (plus
-    /// the weighted auxiliary MSE) for `rows` raw windows; returns the losses before the step.
+    /// One Adam step on the MSE (or [`ActionLoss::Norm`]) between the student's mean action and
+    /// the labels' actions (plus the weighted auxiliary MSE) for `rows` raw windows; returns the
+    /// losses before the step (the action loss reported as the MSE either way).
     pub fn step(
         &mut self,
         windows: &[f32],
