@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::checkpoint::write_file_atomic;
 use crate::error::LearnerError;
 
 /// One metrics record.
@@ -141,9 +142,7 @@ fn retain(path: &Path, keep: impl Fn(&MetricsLine) -> bool) -> Result<(), Learne
         })?);
         out.push(b'\n');
     }
-    let tmp = path.with_extension("jsonl.tmp");
-    fs::write(&tmp, out).map_err(|e| LearnerError::io(&tmp, e))?;
-    fs::rename(&tmp, path).map_err(|e| LearnerError::io(path, e))
+    write_file_atomic(path, &out)
 }
 
 #[cfg(test)]
