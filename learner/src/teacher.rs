@@ -15,7 +15,7 @@ use std::time::Instant;
 use policy::burn::tensor::Device;
 use policy::{ActorConfig, CriticConfig, Policy};
 use serde::{Deserialize, Serialize};
-use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, TEACHER_OBS_DIM, Track, VecEnv};
+use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, ObsNoise, TEACHER_OBS_DIM, Track, VecEnv};
 
 use crate::checkpoint::{write_dir_atomic, write_file_atomic};
 use crate::error::LearnerError;
@@ -51,6 +51,10 @@ pub struct TeacherConfig {
     /// Actuation noise of the *training* envs (evaluation flies clean): the recovery margin a
     /// student's imitation errors need (see `sim::ActionNoise`). Replaces `env.action_noise`.
     pub action_noise: ActionNoise,
+    /// Error of the *training* envs' privileged observation (evaluation sees the true state): the
+    /// margin a student's imprecise state estimate needs (see `sim::ObsNoise`). Replaces
+    /// `env.obs_noise`.
+    pub obs_noise: ObsNoise,
 }
 
 impl Default for TeacherConfig {
@@ -72,6 +76,7 @@ impl Default for TeacherConfig {
             eval_every: 0,
             eval: EvalConfig::default(),
             action_noise: ActionNoise::default(),
+            obs_noise: ObsNoise::default(),
         }
     }
 }
@@ -86,6 +91,9 @@ impl TeacherConfig {
         self.action_noise
             .validate()
             .map_err(|e| LearnerError::Config { key: "teacher.action_noise", reason: e.to_string() })?;
+        self.obs_noise
+            .validate()
+            .map_err(|e| LearnerError::Config { key: "teacher.obs_noise", reason: e.to_string() })?;
         self.ppo.validate()?;
         self.actor.validate()?;
         if self.actor.obs_dim() != TEACHER_OBS_DIM || self.critic.obs_dim() != TEACHER_OBS_DIM {
@@ -229,7 +237,8 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
     let mut env_cfg = cfg.env.clone();
     env_cfg.student_obs = false;
     env_cfg.action_noise = ActionNoise::default();
-    let train_env = EnvConfig { action_noise: cfg.action_noise, ..env_cfg.clone() };
+    env_cfg.obs_noise = ObsNoise::default();
+    let train_env = EnvConfig { action_noise: cfg.action_noise, obs_noise: cfg.obs_noise, ..env_cfg.clone() };
 
     let (mut learner, mut state) = match opts.resume {
         Some(dir) => {
@@ -500,5 +509,10 @@ mod tests {
             ..TeacherConfig::default()
         };
         assert!(bad.validate().unwrap_err().to_string().contains("teacher.action_noise"));
+        let bad = TeacherConfig {
+            obs_noise: ObsNoise { velocity: -0.1, ..ObsNoise::default() },
+            ..TeacherConfig::default()
+        };
+        assert!(bad.validate().unwrap_err().to_string().contains("teacher.obs_noise"));
     }
 }

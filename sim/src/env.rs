@@ -14,6 +14,7 @@ use crate::aero::AeroModel;
 use crate::camera::{Camera, CameraConfig};
 use crate::controller::{self, Command};
 use crate::dynamics::QuadState;
+use crate::obs_noise::{self, ObsError, ObsNoise};
 use crate::observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
 use crate::randomization::RandomizationConfig;
 use crate::reward::{self, RewardConfig, RewardInputs, RewardTerms};
@@ -49,6 +50,9 @@ pub struct EnvConfig {
     /// Training-time actuation noise added to every executed action (off by default; see
     /// [`ActionNoise`]). Teachers train with it for recovery margin; evaluation never uses it.
     pub action_noise: ActionNoise,
+    /// Training-time error of the privileged observation (off by default; see [`ObsNoise`]).
+    /// Teachers train with it to keep the margin an imprecise state estimate needs.
+    pub obs_noise: ObsNoise,
     /// policy rate, Hz
     pub control_hz: f64,
     /// longest physics sub-step, s; the number of RK4 sub-steps is ceil(1/(control_hz·max_substep))
@@ -78,6 +82,7 @@ impl Default for EnvConfig {
             randomization: RandomizationConfig::default(),
             disturbances: Disturbances::default(),
             action_noise: ActionNoise::default(),
+            obs_noise: ObsNoise::default(),
             control_hz: 60.0,
             max_substep: 0.002,
             max_steps: 3000,
@@ -127,6 +132,7 @@ impl EnvConfig {
         check(d.jump_size.is_finite() && d.jump_size >= 0.0, "env.disturbances.jump_size", "must be >= 0")?;
         self.randomization.validate()?;
         self.action_noise.validate()?;
+        self.obs_noise.validate()?;
         Camera::new(&self.camera)?;
         Ok(())
     }
@@ -253,10 +259,16 @@ pub struct Env {
     noise_rng: Rng,
     /// The actuation noise of the next step (zero while `action_noise` is off).
     noise: [f32; 4],
+    /// Its own stream too, for the same reason.
+    obs_noise_rng: Rng,
+    /// The error of the privileged observation (zero while `obs_noise` is off).
+    obs_error: ObsError,
 }
 
 /// Decorrelates the actuation-noise stream from the env's main one.
 const NOISE_STREAM: u64 = 0xA11C_E5EE_D000_0001;
+/// Decorrelates the observation-error stream from the others.
+const OBS_NOISE_STREAM: u64 = 0x0B5E_E5EE_D000_0002;
 
 impl Env {
     pub fn new(shared: &EnvShared, index: usize, seed: u64) -> Self {
@@ -280,6 +292,8 @@ impl Env {
             frame: vec![-1.0; cfg.corner_dim()],
             noise_rng: Rng::derive(seed ^ NOISE_STREAM, index as u64),
             noise: [0.0; 4],
+            obs_noise_rng: Rng::derive(seed ^ OBS_NOISE_STREAM, index as u64),
+            obs_error: [0.0; 9],
         };
         env.reset(shared);
         env
@@ -314,6 +328,9 @@ impl Env {
         self.stats = empty_stats(self.index);
         if cfg.action_noise.is_on() {
             self.noise = cfg.action_noise.initial(&mut self.noise_rng);
+        }
+        if cfg.obs_noise.is_on() {
+            self.obs_error = cfg.obs_noise.initial(&mut self.obs_noise_rng);
         }
         if let Some(h) = &mut self.history {
             h.reset();
@@ -375,6 +392,9 @@ impl Env {
         let cfg = &shared.cfg;
         if cfg.action_noise.is_on() {
             cfg.action_noise.advance(&mut self.noise, shared.dt, &mut self.noise_rng);
+        }
+        if cfg.obs_noise.is_on() {
+            cfg.obs_noise.advance(&mut self.obs_error, shared.dt, &mut self.obs_noise_rng);
         }
         let p0 = self.state.position;
         let d = &cfg.disturbances;
@@ -511,7 +531,8 @@ impl Env {
         history.push(&self.frame);
     }
 
-    /// Writes the privileged (teacher/critic) observation.
+    /// Writes the privileged (teacher/critic) observation, with the configured error if
+    /// `obs_noise` is on.
     pub fn write_teacher_obs(&self, out: &mut [f32]) {
         debug_assert_eq!(out.len(), TEACHER_OBS_DIM);
         let r: Matrix3<f64> = self.state.rotation();
@@ -524,6 +545,9 @@ impl Env {
             &self.last_action,
             out,
         );
+        if self.obs_error != [0.0; 9] {
+            obs_noise::perturb(out, &self.obs_error);
+        }
     }
 
     /// Writes the newest corner frame. No-op unless `student_obs`.
@@ -618,6 +642,35 @@ mod tests {
         assert!((p1 - p0).norm() > 0.05, "one second of σ 0.2 noise moves the drone: {}", (p1 - p0).norm());
         assert_eq!(fly(&noisy, 7), (s1, p1), "same seed, same noise");
         assert_ne!(fly(&noisy, 8).1, p1);
+    }
+
+    /// Observation error changes what the agent sees, not what happens: under the same actions
+    /// the flight and rewards are the clean env's, the privileged observation differs, and the
+    /// evaluation config switches the error off.
+    #[test]
+    fn obs_noise_perturbs_only_the_privileged_observation() {
+        let clean = shared(600);
+        let noise = ObsNoise { position: 0.2, attitude_deg: 3.0, velocity: 0.4, tau: 0.1 };
+        let noisy_cfg = EnvConfig { obs_noise: noise, ..clean.cfg.clone() };
+        let noisy = EnvShared::new(&noisy_cfg, Track::builtin("splits").unwrap()).unwrap();
+        let fly = |sh: &EnvShared| {
+            let mut env = Env::new(sh, 0, 7);
+            let a = hover_action(&env);
+            let mut ret = 0.0;
+            for _ in 0..60 {
+                ret += env.step(sh, &a).reward;
+            }
+            let mut obs = [0.0f32; TEACHER_OBS_DIM];
+            env.write_teacher_obs(&mut obs);
+            (env.state().position, ret, obs)
+        };
+        let (p0, r0, o0) = fly(&clean);
+        let (p1, r1, o1) = fly(&noisy);
+        assert_eq!((p0, r0), (p1, r1), "the dynamics and rewards use the true state");
+        let moved = o0.iter().zip(&o1).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(moved > 0.01, "the observation carries the error: {moved}");
+        let eval = crate::eval_env_config(&noisy_cfg, &crate::EvalConfig::default());
+        assert!(!eval.obs_noise.is_on());
     }
 
     #[test]

@@ -126,8 +126,9 @@ pub fn eval_env_config(cfg: &EnvConfig, eval: &EvalConfig) -> EnvConfig {
         max_laps: eval.max_laps,
         max_steps: eval.max_steps,
         disturbances: eval.disturbances,
-        // Training-time actuation noise is never part of the protocol.
+        // Training-time actuation and observation noise are never part of the protocol.
         action_noise: Default::default(),
+        obs_noise: Default::default(),
         ..cfg.clone()
     }
 }

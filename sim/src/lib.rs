@@ -15,6 +15,7 @@ pub mod controller;
 pub mod dynamics;
 pub mod env;
 pub mod eval;
+pub mod obs_noise;
 pub mod observation;
 pub mod pilot;
 pub mod randomization;
@@ -36,6 +37,7 @@ pub use eval::{
     BatchPolicy, EvalConfig, EvalReport, Flight, crash_cause_columns, eval_env_config, evaluate,
     evaluate_recorded,
 };
+pub use obs_noise::ObsNoise;
 pub use observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
 pub use pilot::ScriptedPilot;
 pub use randomization::RandomizationConfig;

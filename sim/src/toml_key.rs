@@ -45,7 +45,11 @@ fn key_at(src: &str, offset: usize, message: &str) -> Option<String> {
             let field = backticked_field(message).or_else(|| {
                 text.split_once('=').filter(|_| !text.starts_with('[')).map(|(k, _)| unquote_dotted(k.trim()))
             });
+            // An unknown *table* is reported at its own header: `[typo]` is the key `typo`.
+            let own_header = text.starts_with('[')
+                && field.as_deref().is_some_and(|f| table.rsplit('.').next() == Some(f));
             return Some(match field {
+                _ if own_header => table,
                 Some(f) if table.is_empty() => f,
                 Some(f) => format!("{table}.{f}"),
                 None => table,
@@ -116,6 +120,12 @@ mod tests {
         assert_eq!(
             key_at(SRC, at("[[gates]]"), "missing field `yaw_deg`").as_deref(),
             Some("gates[0].yaw_deg")
+        );
+        // A misspelt table is reported at its header, as the table's own key.
+        assert_eq!(key_at(SRC, at("[world_box]"), "unknown field `world_box`").as_deref(), Some("world_box"));
+        assert_eq!(
+            key_at(SRC, at("[gates.geometry]"), "unknown field `geometry`").as_deref(),
+            Some("gates[1].geometry")
         );
     }
 }

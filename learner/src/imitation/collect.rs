@@ -73,6 +73,14 @@ pub fn collect(
             reason: "imitation needs corner frames".into(),
         });
     }
+    if env.obs_noise.is_on() {
+        return Err(LearnerError::Config {
+            key: "env.obs_noise",
+            reason:
+                "labels are the teacher's action at the true state; observation noise is for teacher training"
+                    .into(),
+        });
+    }
     if student.is_none() && spec.beta < 1.0 {
         return Err(LearnerError::Config { key: "il.beta", reason: "β < 1 needs a student to act".into() });
     }
