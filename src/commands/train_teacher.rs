@@ -86,7 +86,7 @@ pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
     }
     if let Some(b) = &outcome.best {
         println!(
-            "best periodic eval: iteration {} ({} env steps), SR {:.1} %, return {:.1}; wrote {}",
+            "best periodic eval: iteration {} ({} env steps), SR {:.1} %, return {:.1}; its policy is {}",
             b.iteration,
             b.env_steps,
             b.success_rate,
