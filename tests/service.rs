@@ -189,6 +189,14 @@ fn a_malformed_run_config_exits_64_naming_the_key() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(64), "{stderr}");
     assert!(stderr.contains("il.aux_weight"), "{stderr}");
+    // Observation error in the env the student phases share would corrupt labels and the critic.
+    let shipped = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/quick-3phase.toml"));
+    let cfg = dir.join("obs-noise.toml");
+    std::fs::write(&cfg, shipped.unwrap() + "\n[teacher.env.obs_noise]\nposition = 0.1\n").unwrap();
+    let out = Command::new(BIN).args(["train", "--config", cfg.to_str().unwrap()]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("teacher.env.obs_noise"), "{stderr}");
 }
 
 #[test]

@@ -249,6 +249,13 @@ impl PipelineConfig {
             return bad("history", "must be ≥ 1".into());
         }
         self.env.validate().map_err(|e| LearnerError::Config { key: "env", reason: e.to_string() })?;
+        if self.env.obs_noise.is_on() {
+            // Teacher labels and the asymmetric critic need the true privileged state.
+            return bad(
+                "env.obs_noise",
+                "student phases need the true state: use teacher.train.obs_noise".into(),
+            );
+        }
         let streams = self.student_streams();
         let want = self.history * streams.iter().sum::<usize>();
         if self.student.obs_dim() != want {
@@ -366,5 +373,12 @@ mod tests {
         assert!(c.validate().is_ok());
         assert_eq!(c.student.obs_dim(), 16 * (32 + 128));
         assert!(PipelineConfig::preset("huge", Method::Ours, "splits").is_err());
+        // Observation error is for the teacher's own training, never the student phases' env.
+        let noise = sim::ObsNoise { position: 0.1, ..sim::ObsNoise::default() };
+        let mut c = PipelineConfig::quick(Method::Dagger, "splits");
+        c.teacher.train.obs_noise = noise;
+        assert!(c.validate().is_ok());
+        c.env.obs_noise = noise;
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "env.obs_noise", .. })));
     }
 }
