@@ -12,11 +12,12 @@
 //! multiply-adds than stride-1 dilations `[1, 2, 4]` at H = 32 (measured in `learner/benches`).
 //! Padding is on the left only and sized so that the *last* output of every layer ends exactly at
 //! the newest input: no output ever sees a later frame, and the newest frame is never dropped.
+//! Each layer runs as one matmul over the unrolled windows (im2col) on a time-major map.
 
 use burn::module::Module;
 use burn::nn::conv::Conv1d;
 use burn::nn::{Linear, PaddingConfig1d};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData, s};
 use serde::{Deserialize, Serialize};
 use sim::Rng;
 
@@ -163,6 +164,37 @@ fn causal_conv(
     }
 }
 
+/// One causal conv layer as a single matmul (im2col): `[B, L, C_in]` → `[B, L_out, C_out]`.
+///
+/// Same result as `conv.forward` on the channels-first layout (tests below), but the student's
+/// PPO update and inference run ≈ 1.4× faster on CPU with it (`cargo bench -p learner --bench
+/// ppo`, docs/results.md): on these small maps burn 0.22's conv1d spends most of its time outside
+/// the multiply-adds. The `Conv1d` module stays the parameter container, so weights and
+/// checkpoints are unchanged.
+fn causal_conv_forward(conv: &Conv1d, h: Tensor<3>) -> Tensor<3> {
+    let [b, l_in, c_in] = h.dims();
+    let weight = conv.weight.val(); // [C_out, C_in, k]
+    let [c_out, _, k] = weight.dims();
+    let (s, d) = (conv.stride, conv.dilation);
+    let pad = match conv.padding {
+        PaddingConfig1d::Explicit(left, _) => left,
+        _ => left_padding(l_in, s, k, d),
+    };
+    let l_out = l_in.div_ceil(s);
+    let h = if pad > 0 { Tensor::cat(vec![Tensor::zeros([b, pad, c_in], &h.device()), h], 1) } else { h };
+    // Tap j of output t reads padded frame t·s + j·d.
+    let taps: Vec<Tensor<3>> =
+        (0..k).map(|j| h.clone().slice(s![.., j * d..j * d + (l_out - 1) * s + 1; s as isize, ..])).collect();
+    let cols: Tensor<2> = Tensor::cat(taps, 2).reshape([b * l_out, k * c_in]);
+    // Rows of the unrolled weight in the columns' order: tap-major, then input channel.
+    let w: Tensor<2> = weight.permute([2, 1, 0]).reshape([k * c_in, c_out]);
+    let mut y = cols.matmul(w);
+    if let Some(bias) = &conv.bias {
+        y = y + bias.val().reshape([1, c_out]);
+    }
+    y.reshape([b, l_out, c_out])
+}
+
 impl TcnEncoder {
     pub fn new(cfg: &TcnConfig, rng: &mut Rng, device: &Device) -> Result<Self, PolicyError> {
         cfg.validate()?;
@@ -200,14 +232,14 @@ impl TcnEncoder {
     pub fn conv_features(&self, stream: usize, obs: Tensor<2>) -> Tensor<3> {
         let [b, _] = obs.dims();
         let frames: Tensor<3> = obs.reshape([b, self.history, self.frame_dim]);
-        self.stream_features(&self.streams[stream], frames)
+        self.stream_features(&self.streams[stream], frames).swap_dims(1, 2)
     }
 
+    /// This stream's conv stack on `[B, H, F]` frames, time-major: `[B, L, C]`.
     fn stream_features(&self, s: &TcnStream, frames: Tensor<3>) -> Tensor<3> {
-        // [B, H, F] → this stream's slice → channels-first [B, width, H] for conv1d.
-        let mut h = frames.narrow(2, s.offset, s.width).swap_dims(1, 2);
+        let mut h = frames.narrow(2, s.offset, s.width);
         for conv in &s.convs {
-            h = s.activation.apply(conv.forward(h));
+            h = s.activation.apply(causal_conv_forward(conv, h));
         }
         h
     }
@@ -220,7 +252,9 @@ impl TcnEncoder {
             .streams
             .iter()
             .map(|s| {
-                let flat: Tensor<2> = self.stream_features(s, frames.clone()).flatten(1, 2);
+                // Channel-major flatten (c·L + t), the layout the embedding's weights were
+                // trained with when the stack ran on burn's channels-first conv1d.
+                let flat: Tensor<2> = self.stream_features(s, frames.clone()).swap_dims(1, 2).flatten(1, 2);
                 s.activation.apply(s.embed.forward(flat))
             })
             .collect();
@@ -244,6 +278,86 @@ mod tests {
             // Padded length must yield exactly l_out windows, the last ending at the last input.
             assert_eq!((l + p - (k - 1) * d - 1) / s + 1, l_out, "{l} {s} {k} {d}");
             assert_eq!((l_out - 1) * s + (k - 1) * d, l + p - 1);
+        }
+    }
+
+    fn ramp(n: usize, seed: usize) -> Vec<f32> {
+        (0..n).map(|i| ((i * 7919 + seed * 104_729) % 1000) as f32 / 500.0 - 1.0).collect()
+    }
+
+    /// burn's channels-first conv1d: the reference the matmul layer must reproduce.
+    fn reference_features(enc: &TcnEncoder, stream: usize, obs: Tensor<2>) -> Tensor<3> {
+        let [b, _] = obs.dims();
+        let s = &enc.streams[stream];
+        let frames: Tensor<3> = obs.reshape([b, enc.history, enc.frame_dim]);
+        let mut h = frames.narrow(2, s.offset, s.width).swap_dims(1, 2);
+        for conv in &s.convs {
+            h = s.activation.apply(conv.forward(h));
+        }
+        h
+    }
+
+    fn max_abs_diff(a: Tensor<3>, b: Tensor<3>) -> f32 {
+        assert_eq!(a.dims(), b.dims());
+        let (a, b) = (a.into_data().try_to_vec::<f32>().unwrap(), b.into_data().try_to_vec::<f32>().unwrap());
+        a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    }
+
+    #[test]
+    fn matmul_layers_reproduce_burn_conv1d() {
+        let device = Device::flex();
+        let shapes = [
+            (32, vec![32], 3, vec![1, 1, 1], vec![2, 2, 2]),
+            (31, vec![5, 3], 3, vec![1, 2, 4], vec![1, 1, 1]),
+            (16, vec![4], 2, vec![1, 2], vec![2, 1]),
+            (7, vec![3], 3, vec![1], vec![3]),
+            (1, vec![6], 3, vec![1, 1, 1], vec![2, 2, 2]),
+        ];
+        for (history, streams, kernel, dilations, strides) in shapes {
+            let cfg = TcnConfig {
+                history,
+                streams,
+                channels: 8,
+                kernel,
+                dilations,
+                strides,
+                ..TcnConfig::corners(1)
+            };
+            let enc = TcnEncoder::new(&cfg, &mut Rng::new(3), &device).unwrap();
+            let b = 5;
+            let obs = || {
+                Tensor::<2>::from_data(
+                    TensorData::new(ramp(b * cfg.input_dim(), 1), [b, cfg.input_dim()]),
+                    &device,
+                )
+            };
+            for stream in 0..cfg.streams.len() {
+                let d =
+                    max_abs_diff(enc.conv_features(stream, obs()), reference_features(&enc, stream, obs()));
+                assert!(d < 1e-5, "{cfg:?} stream {stream}: {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn matmul_layers_give_burn_conv1d_gradients() {
+        let device = Device::flex().autodiff();
+        let cfg = TcnConfig::corners(32);
+        let enc = TcnEncoder::new(&cfg, &mut Rng::new(5), &device).unwrap();
+        let obs = || {
+            Tensor::<2>::from_data(
+                TensorData::new(ramp(4 * cfg.input_dim(), 2), [4, cfg.input_dim()]),
+                &device,
+            )
+        };
+        let ours = enc.conv_features(0, obs()).powi_scalar(2).sum().backward();
+        let theirs = reference_features(&enc, 0, obs()).powi_scalar(2).sum().backward();
+        for conv in &enc.streams[0].convs {
+            let grad = |g| conv.weight.val().grad(g).unwrap();
+            let (a, b) = (grad(&ours), grad(&theirs));
+            let scale = b.clone().abs().max().into_scalar::<f32>().max(1.0);
+            let d = max_abs_diff(a.unsqueeze(), b.unsqueeze());
+            assert!(d <= 1e-5 * scale, "weight gradient differs by {d} (scale {scale})");
         }
     }
 
