@@ -176,10 +176,7 @@ fn causal_conv_forward(conv: &Conv1d, h: Tensor<3>) -> Tensor<3> {
     let weight = conv.weight.val(); // [C_out, C_in, k]
     let [c_out, _, k] = weight.dims();
     let (s, d) = (conv.stride, conv.dilation);
-    let pad = match conv.padding {
-        PaddingConfig1d::Explicit(left, _) => left,
-        _ => left_padding(l_in, s, k, d),
-    };
+    let pad = left_padding(l_in, s, k, d);
     let l_out = l_in.div_ceil(s);
     let h = if pad > 0 { Tensor::cat(vec![Tensor::zeros([b, pad, c_in], &h.device()), h], 1) } else { h };
     // Tap j of output t reads padded frame t·s + j·d.

@@ -126,14 +126,14 @@ impl ServicePlan {
             super::validate_for_service(&self.teacher)?;
         }
         let env = self.student_env();
-        if (self.il.is_some() || self.rl.is_some()) && env.obs_noise.is_on() {
-            // Teacher labels and the asymmetric critic need the true privileged state.
-            return bad(
-                "teacher.env.obs_noise",
-                "student phases need the true state: use teacher.obs_noise".into(),
-            );
-        }
         if self.il.is_some() || self.rl.is_some() {
+            if env.obs_noise.is_on() {
+                // Teacher labels and the asymmetric critic need the true privileged state.
+                return bad(
+                    "teacher.env.obs_noise",
+                    "student phases need the true state: use teacher.obs_noise".into(),
+                );
+            }
             let want = self.student_obs()?.window_dim(&env);
             if self.student.obs_dim() != want {
                 return bad(
