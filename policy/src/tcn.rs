@@ -3,7 +3,7 @@
 //! Input: a flat `[B, H·F]` history, oldest frame first, each frame `F` floats (e.g. 32 corner
 //! coordinates, or corners ‖ a 128-d image embedding). Each *stream* — a contiguous slice of the
 //! frame — gets its own stack of **causal** 1-D convolutions over time (kernel `k`, per-layer
-//! dilation and stride), then the final `[C, L]` feature map is flattened into a fixed-size
+//! dilation and stride; optionally per-layer kernels, where a kernel-1 layer is a per-frame MLP layer), then the final `[C, L]` feature map is flattened into a fixed-size
 //! embedding. Flattening (rather than taking the last step) makes the whole window visible
 //! whatever the receptive field; causality keeps each feature "what was known at its step".
 //!
@@ -35,8 +35,13 @@ pub struct TcnConfig {
     pub streams: Vec<usize>,
     /// Conv channels (all layers).
     pub channels: usize,
-    /// Kernel size of every conv.
+    /// Kernel size of every conv, unless `kernels` is given.
     pub kernel: usize,
+    /// Optional per-layer kernel sizes (same length as `dilations`), overriding `kernel`; e.g.
+    /// `[1, 3, 3]` puts a per-frame layer in front of two temporal ones. Empty: `kernel`
+    /// everywhere (and not written, so files without it are unchanged).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub kernels: Vec<usize>,
     /// One dilation per conv layer; the paper's TCN has 3 layers.
     pub dilations: Vec<usize>,
     /// One stride per conv layer (same length as `dilations`); must not exceed the kernel's span
@@ -56,11 +61,17 @@ impl TcnConfig {
             streams: vec![32],
             channels: 64,
             kernel: 3,
+            kernels: Vec::new(),
             dilations: vec![1, 1, 1],
             strides: vec![2, 2, 2],
             embed: 128,
             activation: Activation::Relu,
         }
+    }
+
+    /// Kernel size of conv layer `l`.
+    pub fn kernel_of(&self, l: usize) -> usize {
+        self.kernels.get(l).copied().unwrap_or(self.kernel)
     }
 
     pub fn frame_dim(&self) -> usize {
@@ -98,14 +109,19 @@ impl TcnConfig {
         if self.channels == 0 || self.kernel == 0 || self.embed == 0 {
             return bad("tcn", "channels, kernel and embed must be ≥ 1");
         }
+        if !self.kernels.is_empty()
+            && (self.kernels.len() != self.dilations.len() || self.kernels.contains(&0))
+        {
+            return bad("tcn.kernels", "one kernel size ≥ 1 per layer (same length as dilations), or none");
+        }
         if self.dilations.is_empty() || self.dilations.contains(&0) {
             return bad("tcn.dilations", "needs at least one layer, each dilation ≥ 1");
         }
         if self.strides.len() != self.dilations.len() || self.strides.contains(&0) {
             return bad("tcn.strides", "one stride ≥ 1 per layer (same length as dilations)");
         }
-        for (&s, &d) in self.strides.iter().zip(&self.dilations) {
-            if s > (self.kernel - 1) * d + 1 {
+        for (l, (&s, &d)) in self.strides.iter().zip(&self.dilations).enumerate() {
+            if s > (self.kernel_of(l) - 1) * d + 1 {
                 return bad("tcn.strides", "a stride larger than the kernel span skips frames");
             }
         }
@@ -203,7 +219,7 @@ impl TcnEncoder {
             let mut convs = Vec::with_capacity(cfg.dilations.len());
             let mut c_in = width;
             for (l, (&d, &s)) in cfg.dilations.iter().zip(&cfg.strides).enumerate() {
-                convs.push(causal_conv(c_in, cfg.channels, cfg.kernel, d, s, lengths[l], rng, device));
+                convs.push(causal_conv(c_in, cfg.channels, cfg.kernel_of(l), d, s, lengths[l], rng, device));
                 c_in = cfg.channels;
             }
             let embed = init::linear(cfg.channels * l_final, cfg.embed, init::HIDDEN_GAIN, rng, device);
@@ -303,19 +319,22 @@ mod tests {
     #[test]
     fn matmul_layers_reproduce_burn_conv1d() {
         let device = Device::flex();
+        // (H, streams, kernel, per-layer kernels, dilations, strides)
         let shapes = [
-            (32, vec![32], 3, vec![1, 1, 1], vec![2, 2, 2]),
-            (31, vec![5, 3], 3, vec![1, 2, 4], vec![1, 1, 1]),
-            (16, vec![4], 2, vec![1, 2], vec![2, 1]),
-            (7, vec![3], 3, vec![1], vec![3]),
-            (1, vec![6], 3, vec![1, 1, 1], vec![2, 2, 2]),
+            (32, vec![32], 3, vec![], vec![1, 1, 1], vec![2, 2, 2]),
+            (31, vec![5, 3], 3, vec![], vec![1, 2, 4], vec![1, 1, 1]),
+            (16, vec![4], 2, vec![], vec![1, 2], vec![2, 1]),
+            (7, vec![3], 3, vec![], vec![1], vec![3]),
+            (1, vec![6], 3, vec![], vec![1, 1, 1], vec![2, 2, 2]),
+            (32, vec![32], 3, vec![1, 3, 3], vec![1, 1, 1], vec![1, 2, 2]),
         ];
-        for (history, streams, kernel, dilations, strides) in shapes {
+        for (history, streams, kernel, kernels, dilations, strides) in shapes {
             let cfg = TcnConfig {
                 history,
                 streams,
                 channels: 8,
                 kernel,
+                kernels,
                 dilations,
                 strides,
                 ..TcnConfig::corners(1)
@@ -364,5 +383,19 @@ mod tests {
         assert!(cfg.validate().is_err());
         let cfg = TcnConfig { strides: vec![2, 2], ..TcnConfig::corners(8) };
         assert!(cfg.validate().is_err());
+        // A per-frame (kernel 1) layer cannot stride: it would skip every other frame.
+        let cfg = TcnConfig { kernels: vec![1, 3, 3], ..TcnConfig::corners(8) };
+        assert!(cfg.validate().is_err());
+    }
+
+    #[test]
+    fn per_layer_kernels_need_one_size_per_layer() {
+        let cfg = TcnConfig { kernels: vec![1, 3], ..TcnConfig::corners(8) };
+        assert!(cfg.validate().is_err());
+        let cfg = TcnConfig { kernels: vec![1, 0, 3], ..TcnConfig::corners(8) };
+        assert!(cfg.validate().is_err());
+        let cfg = TcnConfig { kernels: vec![1, 3, 3], strides: vec![1, 2, 2], ..TcnConfig::corners(8) };
+        assert!(cfg.validate().is_ok());
+        assert_eq!((cfg.kernel_of(0), cfg.kernel_of(2)), (1, 3));
     }
 }
