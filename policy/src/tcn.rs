@@ -4,8 +4,9 @@
 //! coordinates, or corners ‖ a 128-d image embedding). Each *stream* — a contiguous slice of the
 //! frame — gets its own stack of **causal** 1-D convolutions over time (kernel `k`, per-layer
 //! dilation and stride; optionally per-layer kernels, a kernel-1 layer acting on each frame alone),
-//! then the final `[C, L]` feature map is flattened into a fixed-size embedding. Flattening (rather than taking the last step) makes the whole window visible
-//! whatever the receptive field; causality keeps each feature "what was known at its step".
+//! then the final `[C, L]` feature map is flattened into a fixed-size embedding. Flattening
+//! (rather than taking the last step) makes the whole window visible whatever the receptive
+//! field; causality keeps each feature "what was known at its step".
 //!
 //! Strides: a stride-2 layer halves the time axis, growing the receptive field like a dilation of
 //! 2 would, at half the cost. The paper's 3 layers as `strides = [2, 2, 2]` cost ≈ 3.6× fewer
