@@ -7,10 +7,19 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use learner::{PpoConfig, PpoLearner, RolloutBatch};
 use policy::burn::tensor::Device;
-use policy::{Activation, ActorConfig, CriticConfig, NetConfig, Policy};
+use policy::{Activation, ActorConfig, CriticConfig, NetConfig, Policy, TcnConfig};
 use sim::Rng;
 
 const PRIV: usize = 34;
+
+/// The default corner student with another TCN layout.
+fn student_with(tcn: TcnConfig) -> ActorConfig {
+    let mut cfg = ActorConfig::student_corners(tcn.history);
+    if let NetConfig::Tcn { tcn: t, .. } = &mut cfg.net {
+        *t = tcn;
+    }
+    cfg
+}
 
 fn synthetic_batch(t_len: usize, n_envs: usize, obs_dim: usize, seed: u64) -> RolloutBatch {
     let mut rng = Rng::new(seed);
@@ -60,15 +69,17 @@ fn bench_update(c: &mut Criterion) {
     }
 
     // Student: TCN over 32 corner frames, asymmetric MLP critic; 2048 samples, 4 × 512. The
-    // default strided TCN against the stride-1 dilated stack [1, 2, 4].
-    let strided = ActorConfig::student_corners(32);
-    let mut dilated = strided.clone();
-    if let NetConfig::Tcn { tcn, .. } = &mut dilated.net {
-        tcn.dilations = vec![1, 2, 4];
-        tcn.strides = vec![1, 1, 1];
-    }
-    let batch = synthetic_batch(32, 64, strided.obs_dim(), 2);
-    for (kind, actor) in [("strided", &strided), ("dilated", &dilated)] {
+    // default (a per-frame layer, then two strided ones) against the paper's all-kernel-3
+    // strided stack and the stride-1 dilated stack [1, 2, 4].
+    let perframe = ActorConfig::student_corners(32);
+    let strided = student_with(TcnConfig::paper_strided(32));
+    let dilated = student_with(TcnConfig {
+        dilations: vec![1, 2, 4],
+        strides: vec![1, 1, 1],
+        ..TcnConfig::paper_strided(32)
+    });
+    let batch = synthetic_batch(32, 64, perframe.obs_dim(), 2);
+    for (kind, actor) in [("perframe", &perframe), ("strided", &strided), ("dilated", &dilated)] {
         for threads in [1usize, 2] {
             let cfg = PpoConfig { epochs: 1, minibatches: 4, threads, ..PpoConfig::default() };
             let critic = CriticConfig::privileged(PRIV);
@@ -87,7 +98,8 @@ fn bench_inference(c: &mut Criterion) {
     for (name, cfg, n) in [
         ("teacher_b128", ActorConfig::teacher(PRIV), 128usize),
         ("teacher_b256", ActorConfig::teacher(PRIV), 256),
-        ("student_tcn_strided_h32_b256", ActorConfig::student_corners(32), 256),
+        ("student_tcn_perframe_h32_b256", ActorConfig::student_corners(32), 256),
+        ("student_tcn_strided_h32_b256", student_with(TcnConfig::paper_strided(32)), 256),
     ] {
         let policy = Policy::new(&cfg, 1, &device).unwrap();
         let mut rng = Rng::new(3);

@@ -27,7 +27,8 @@ impl NetConfig {
         NetConfig::Mlp { input_dim, hidden: vec![256, 256], activation: Activation::Relu }
     }
 
-    /// The paper's student body: 3-layer TCN over H corner frames → 128 → 2-layer MLP.
+    /// The student body: 3-layer TCN over H corner frames ([`TcnConfig::corners`]) → 128 →
+    /// 2-layer MLP.
     pub fn tcn_corners(history: usize) -> Self {
         NetConfig::Tcn {
             tcn: TcnConfig::corners(history),

@@ -14,6 +14,8 @@
 //! Padding is on the left only and sized so that the *last* output of every layer ends exactly at
 //! the newest input: no output ever sees a later frame, and the newest frame is never dropped.
 //! Each layer runs as one matmul over the unrolled windows (im2col) on a time-major map.
+//! The default ([`TcnConfig::corners`]) makes the first layer per-frame (kernel 1, stride 1) and
+//! strides the two after it; [`TcnConfig::paper_strided`] is the all-kernel-3 layout.
 
 use burn::module::Module;
 use burn::nn::conv::Conv1d;
@@ -54,9 +56,19 @@ pub struct TcnConfig {
 }
 
 impl TcnConfig {
-    /// The paper's corner student: H frames of 32 corner coordinates, 3 causal conv layers × 64
-    /// channels (kernel 3, stride 2), 128-d embedding.
+    /// The default corner student: H frames of 32 corner coordinates, 3 causal conv layers × 64
+    /// channels — one per-frame layer (kernel 1), then two temporal ones (kernel 3, stride 2) —
+    /// and a 128-d embedding. A state estimate from one frame is a nonlinear function of its
+    /// corners, so the first layer reads each frame before any mixing in time; at the paper's
+    /// 5M DAgger this beat [`paper_strided`](Self::paper_strided) on two seeds each
+    /// (docs/results.md, "A per-frame layer in front of the TCN").
     pub fn corners(history: usize) -> Self {
+        Self { kernels: vec![1, 3, 3], strides: vec![1, 2, 2], ..Self::paper_strided(history) }
+    }
+
+    /// The paper's layout as first built: 3 causal conv layers × 64 channels, all kernel 3 and
+    /// stride 2, 128-d embedding (the student of Table 1 and of the earlier results).
+    pub fn paper_strided(history: usize) -> Self {
         Self {
             history,
             streams: vec![32],
@@ -359,33 +371,35 @@ mod tests {
     #[test]
     fn matmul_layers_give_burn_conv1d_gradients() {
         let device = Device::flex().autodiff();
-        let cfg = TcnConfig::corners(32);
-        let enc = TcnEncoder::new(&cfg, &mut Rng::new(5), &device).unwrap();
-        let obs = || {
-            Tensor::<2>::from_data(
-                TensorData::new(ramp(4 * cfg.input_dim(), 2), [4, cfg.input_dim()]),
-                &device,
-            )
-        };
-        let ours = enc.conv_features(0, obs()).powi_scalar(2).sum().backward();
-        let theirs = reference_features(&enc, 0, obs()).powi_scalar(2).sum().backward();
-        for conv in &enc.streams[0].convs {
-            let grad = |g| conv.weight.val().grad(g).unwrap();
-            let (a, b) = (grad(&ours), grad(&theirs));
-            let scale = b.clone().abs().max().into_scalar::<f32>().max(1.0);
-            let d = max_abs_diff(a.unsqueeze(), b.unsqueeze());
-            assert!(d <= 1e-5 * scale, "weight gradient differs by {d} (scale {scale})");
+        for cfg in [TcnConfig::corners(32), TcnConfig::paper_strided(32)] {
+            let enc = TcnEncoder::new(&cfg, &mut Rng::new(5), &device).unwrap();
+            let obs = || {
+                Tensor::<2>::from_data(
+                    TensorData::new(ramp(4 * cfg.input_dim(), 2), [4, cfg.input_dim()]),
+                    &device,
+                )
+            };
+            let ours = enc.conv_features(0, obs()).powi_scalar(2).sum().backward();
+            let theirs = reference_features(&enc, 0, obs()).powi_scalar(2).sum().backward();
+            for conv in &enc.streams[0].convs {
+                let grad = |g| conv.weight.val().grad(g).unwrap();
+                let (a, b) = (grad(&ours), grad(&theirs));
+                let scale = b.clone().abs().max().into_scalar::<f32>().max(1.0);
+                let d = max_abs_diff(a.unsqueeze(), b.unsqueeze());
+                assert!(d <= 1e-5 * scale, "{cfg:?}: weight gradient differs by {d} (scale {scale})");
+            }
         }
     }
 
     #[test]
     fn strides_beyond_the_kernel_span_are_rejected() {
-        let cfg = TcnConfig { kernel: 2, strides: vec![3, 1, 1], ..TcnConfig::corners(8) };
+        assert!(TcnConfig::paper_strided(8).validate().is_ok());
+        let cfg = TcnConfig { kernel: 2, strides: vec![3, 1, 1], ..TcnConfig::paper_strided(8) };
         assert!(cfg.validate().is_err());
-        let cfg = TcnConfig { strides: vec![2, 2], ..TcnConfig::corners(8) };
+        let cfg = TcnConfig { strides: vec![2, 2], ..TcnConfig::paper_strided(8) };
         assert!(cfg.validate().is_err());
         // A per-frame (kernel 1) layer cannot stride: it would skip every other frame.
-        let cfg = TcnConfig { kernels: vec![1, 3, 3], ..TcnConfig::corners(8) };
+        let cfg = TcnConfig { kernels: vec![1, 3, 3], ..TcnConfig::paper_strided(8) };
         assert!(cfg.validate().is_err());
     }
 
@@ -395,8 +409,9 @@ mod tests {
         assert!(cfg.validate().is_err());
         let cfg = TcnConfig { kernels: vec![1, 0, 3], ..TcnConfig::corners(8) };
         assert!(cfg.validate().is_err());
-        let cfg = TcnConfig { kernels: vec![1, 3, 3], strides: vec![1, 2, 2], ..TcnConfig::corners(8) };
+        let cfg = TcnConfig::corners(8);
         assert!(cfg.validate().is_ok());
         assert_eq!((cfg.kernel_of(0), cfg.kernel_of(2)), (1, 3));
+        assert_eq!(TcnConfig::paper_strided(8).kernel_of(0), 3, "no per-layer kernels: `kernel`");
     }
 }

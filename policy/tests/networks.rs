@@ -50,14 +50,16 @@ fn tcn_shapes_for_every_history_length() {
 }
 
 /// Changing frame t must not change any conv feature whose newest input frame is before t, and
-/// must change the first one that sees t — for the strided default and a stride-1 dilated stack.
+/// must change the first one that sees t — for the per-frame-first default, the paper's strided
+/// stack and a stride-1 dilated one.
 #[test]
 fn tcn_is_causal_in_time() {
     let d = dev();
     let (h, f) = (16, 32);
     for cfg in [
         TcnConfig::corners(h),
-        TcnConfig { dilations: vec![1, 2, 4], strides: vec![1, 1, 1], ..TcnConfig::corners(h) },
+        TcnConfig::paper_strided(h),
+        TcnConfig { dilations: vec![1, 2, 4], strides: vec![1, 1, 1], ..TcnConfig::paper_strided(h) },
     ] {
         let enc = TcnEncoder::new(&cfg, &mut Rng::new(5), &d).unwrap();
         let times = enc.output_times();
