@@ -82,6 +82,28 @@ impl TcnConfig {
         }
     }
 
+    /// The default layout for a stream kind: the per-frame-first [`corners`](Self::corners) for
+    /// raw frames such as corners, the all-kernel-3 [`paper_strided`](Self::paper_strided) for
+    /// image embeddings, which are already a nonlinear per-frame encoding (at 1M pixel DAgger the
+    /// per-frame layer lost, docs/results.md). Width, channels and embedding are kept.
+    pub fn with_default_layout(&self, embeddings: bool) -> Self {
+        let l = if embeddings { Self::paper_strided(self.history) } else { Self::corners(self.history) };
+        Self {
+            kernel: l.kernel,
+            kernels: l.kernels,
+            dilations: l.dilations,
+            strides: l.strides,
+            ..self.clone()
+        }
+    }
+
+    /// Whether the conv layers (kernel sizes, dilations, strides) are those of `other`.
+    pub fn same_layout(&self, other: &Self) -> bool {
+        self.dilations == other.dilations
+            && self.strides == other.strides
+            && (0..self.dilations.len()).all(|l| self.kernel_of(l) == other.kernel_of(l))
+    }
+
     /// Kernel size of conv layer `l`.
     pub fn kernel_of(&self, l: usize) -> usize {
         self.kernels.get(l).copied().unwrap_or(self.kernel)
@@ -413,5 +435,18 @@ mod tests {
         assert!(cfg.validate().is_ok());
         assert_eq!((cfg.kernel_of(0), cfg.kernel_of(2)), (1, 3));
         assert_eq!(TcnConfig::paper_strided(8).kernel_of(0), 3, "no per-layer kernels: `kernel`");
+    }
+
+    #[test]
+    fn default_layouts_per_stream_kind() {
+        let wide = TcnConfig { streams: vec![128], channels: 16, ..TcnConfig::corners(8) };
+        let pixels = wide.with_default_layout(true);
+        assert!(pixels.same_layout(&TcnConfig::paper_strided(8)));
+        assert_eq!((pixels.streams.clone(), pixels.channels), (vec![128], 16), "widths are kept");
+        assert!(pixels.with_default_layout(false).same_layout(&TcnConfig::corners(8)));
+        assert!(!pixels.same_layout(&wide));
+        // `kernels = [3, 3, 3]` is the same layout as `kernel = 3` alone.
+        let explicit = TcnConfig { kernels: vec![3, 3, 3], ..TcnConfig::paper_strided(8) };
+        assert!(explicit.same_layout(&TcnConfig::paper_strided(8)));
     }
 }

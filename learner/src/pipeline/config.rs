@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use policy::{ActorConfig, NetConfig};
+use policy::{ActorConfig, NetConfig, TcnConfig};
 use serde::{Deserialize, Serialize};
 use sim::{EnvConfig, EvalConfig, RenderConfig, ScriptedPilot, TEACHER_OBS_DIM};
 
@@ -202,12 +202,18 @@ impl PipelineConfig {
 
     /// Changes what the student sees, and its TCN streams to match: corners (32 floats a frame),
     /// the encoder's embedding (`pixels.pretrain.embed` wide; a given encoder artifact is checked
-    /// against it when loaded), or both, each through its own TCN stream.
+    /// against it when loaded), or both, each through its own TCN stream. A TCN still in one of
+    /// the default layouts takes the new input's (pixels alone: no per-frame first layer, see
+    /// [`TcnConfig::with_default_layout`]); a layout set by hand is kept.
     pub fn set_obs(&mut self, mode: ObsMode) {
         self.obs = mode;
         let want = self.student_streams();
         if let NetConfig::Tcn { tcn, .. } = &mut self.student.net {
             tcn.streams = want;
+            let defaults = [tcn.with_default_layout(false), tcn.with_default_layout(true)];
+            if defaults.iter().any(|d| tcn.same_layout(d)) {
+                *tcn = tcn.with_default_layout(mode == ObsMode::Pixels);
+            }
         }
     }
 
@@ -343,6 +349,26 @@ impl PipelineConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_tcn_layout_follows_the_input_unless_set_by_hand() {
+        let tcn = |c: &PipelineConfig| match &c.student.net {
+            NetConfig::Tcn { tcn, .. } => tcn.clone(),
+            other => panic!("{other:?}"),
+        };
+        let mut c = PipelineConfig::paper(Method::Dagger, "splits");
+        assert!(tcn(&c).same_layout(&TcnConfig::corners(32)), "corners: a per-frame first layer");
+        c.set_obs(ObsMode::Pixels);
+        assert!(tcn(&c).same_layout(&TcnConfig::paper_strided(32)), "embeddings: all kernel 3");
+        assert_eq!(tcn(&c).streams, [128]);
+        c.set_obs(ObsMode::Both);
+        assert!(tcn(&c).same_layout(&TcnConfig::corners(32)));
+        if let NetConfig::Tcn { tcn, .. } = &mut c.student.net {
+            (tcn.dilations, tcn.strides, tcn.kernels) = (vec![1, 2, 4], vec![1, 1, 1], Vec::new());
+        }
+        c.set_obs(ObsMode::Pixels);
+        assert_eq!((tcn(&c).dilations, tcn(&c).strides), (vec![1, 2, 4], vec![1, 1, 1]), "kept");
+    }
 
     #[test]
     fn methods_map_to_phases_and_presets_validate() {
