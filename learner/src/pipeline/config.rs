@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use policy::{ActorConfig, NetConfig, TcnConfig};
+use policy::{ActorConfig, NetConfig};
 use serde::{Deserialize, Serialize};
 use sim::{EnvConfig, EvalConfig, RenderConfig, ScriptedPilot, TEACHER_OBS_DIM};
 
@@ -204,7 +204,7 @@ impl PipelineConfig {
     /// the encoder's embedding (`pixels.pretrain.embed` wide; a given encoder artifact is checked
     /// against it when loaded), or both, each through its own TCN stream. A TCN still in one of
     /// the default layouts takes the new input's (pixels alone: no per-frame first layer, see
-    /// [`TcnConfig::with_default_layout`]); a layout set by hand is kept.
+    /// [`policy::TcnConfig::with_default_layout`]); a layout set by hand is kept.
     pub fn set_obs(&mut self, mode: ObsMode) {
         self.obs = mode;
         let want = self.student_streams();
@@ -349,6 +349,7 @@ impl PipelineConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use policy::TcnConfig;
 
     #[test]
     fn the_tcn_layout_follows_the_input_unless_set_by_hand() {
