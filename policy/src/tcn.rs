@@ -393,7 +393,9 @@ mod tests {
     #[test]
     fn matmul_layers_give_burn_conv1d_gradients() {
         let device = Device::flex().autodiff();
-        for cfg in [TcnConfig::corners(32), TcnConfig::paper_strided(32)] {
+        let dilated =
+            TcnConfig { dilations: vec![1, 2, 4], strides: vec![1, 1, 1], ..TcnConfig::paper_strided(16) };
+        for cfg in [TcnConfig::corners(32), TcnConfig::paper_strided(32), dilated] {
             let enc = TcnEncoder::new(&cfg, &mut Rng::new(5), &device).unwrap();
             let obs = || {
                 Tensor::<2>::from_data(

@@ -38,6 +38,12 @@ pub enum AlphaSource {
 }
 
 /// Constants of Algorithm 1 (the paper does not publish them; these are bootfly's defaults).
+///
+/// The gains c are small next to the starting rates (α = 1.5 adds half of LR_π's start): the rule
+/// only ever raises the rates, so one lucky evaluation with gains of 1e-4 / 0.05 lifted LR_π
+/// tenfold for good and the policy steps outgrew σ 0.01 (KL 0.06 per update); with 1e-5 / 0.01
+/// and 32 evaluation trials the same 1M-sample run kept its init (docs/results.md, "Algorithm 1
+/// with small gains").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AdaptiveConfig {
@@ -67,9 +73,9 @@ impl Default for AdaptiveConfig {
             lr_critic_min: 1e-4,
             clip: 0.05,
             clip_max: 0.2,
-            c_actor: 1e-4,
-            c_critic: 1e-4,
-            c_clip: 0.05,
+            c_actor: 1e-5,
+            c_critic: 1e-5,
+            c_clip: 0.01,
             r_floor: 1.0,
             alpha_source: AlphaSource::Eval,
         }

@@ -47,8 +47,10 @@ pub struct FinetuneConfig {
     pub anneal_lr: bool,
     /// Log-std the pretrained actor starts fine-tuning with (small, so exploration does not wreck
     /// it; the IL regression never trains the log-std). `scratch` keeps its config's init.
-    /// −3.5 (σ ≈ 0.03): from an SR-100 % student σ 0.1 (−2.3) cut the SR to 6 % within 500k
-    /// samples, σ 0.03 kept it at 100 % (docs/results.md, "Fine-tuning noise, the previous action, …").
+    /// −4.6 (σ ≈ 0.01): from an SR-100 % student σ 0.1 (−2.3) cut the SR to 6 % within 500k
+    /// samples, σ 0.03 kept it at 100 % (docs/results.md, "Fine-tuning noise, the previous action, …");
+    /// from the corner students, which crash within a lap, σ 0.03 episodes return half of the
+    /// deterministic flight PPO is judged by, σ 0.01 episodes nearly all of it.
     pub init_log_std: f32,
     pub adaptive: AdaptiveConfig,
     pub pirlnav: PirlnavConfig,
@@ -74,10 +76,11 @@ impl Default for FinetuneConfig {
             rollout_steps: 128,
             ppo: PpoConfig { epochs: 5, minibatches: 4, ..PpoConfig::default() },
             anneal_lr: true,
-            init_log_std: -3.5,
+            init_log_std: -4.6,
             adaptive: AdaptiveConfig::default(),
             pirlnav: PirlnavConfig::default(),
-            eval: EvalConfig { trials: 16, max_steps: 1500, ..EvalConfig::default() },
+            // 32 trials: α from 16 was noisy enough to trigger the rate rule by luck.
+            eval: EvalConfig { trials: 32, max_steps: 1500, ..EvalConfig::default() },
             eval_every: 10,
             checkpoint_every: 25,
         }
