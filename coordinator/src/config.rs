@@ -36,7 +36,7 @@ pub struct PlanConfig {
     /// the projected gate corners, `/eval/camera`; 0: no images — they cost ≈ 10 kB each).
     pub eval_camera_every: usize,
     /// A pixel student: the frozen encoder artifact (`bootfly pretrain-encoder`) whose embeddings
-    /// the student's TCN reads (`[student]` streams = [embed]). Unset: corner frames.
+    /// the student's TCN reads (`[student]` streams = `[embed]`). Unset: corner frames.
     pub encoder: Option<PathBuf>,
 }
 

@@ -2,7 +2,7 @@
 //! state), the method's schedule of rates / clip / frozen actor, evaluations, checkpoints and
 //! exact resume.
 //!
-//! Per iteration k: the schedule sets [`PpoHyper`](crate::PpoHyper) (Algorithm 1 first
+//! Per iteration k: the schedule sets [`PpoHyper`] (Algorithm 1 first
 //! re-evaluates α when k is a multiple of N), one rollout is collected with the current policy,
 //! and PPO updates. Environments restart at every checkpoint boundary from a seed derived from
 //! (seed, segment), so a resumed run continues exactly where it stopped. Under `dir`:
