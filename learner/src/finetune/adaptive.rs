@@ -42,8 +42,8 @@ pub enum AlphaSource {
 /// The gains c are small next to the starting rates (α = 1.5 adds half of LR_π's start): the rule
 /// only ever raises the rates, so one lucky evaluation with gains of 1e-4 / 0.05 lifted LR_π
 /// tenfold for good and the policy steps outgrew σ 0.01 (KL 0.06 per update); with 1e-5 / 0.01
-/// and 32 evaluation trials the same 1M-sample run kept its init (docs/results.md, "Algorithm 1
-/// with small gains").
+/// and 32 evaluation trials the same 1M-sample run kept its init, and 5M samples from it cost 6 %
+/// of its return instead of 45 % (docs/results.md, "Algorithm 1 with small gains").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AdaptiveConfig {

@@ -49,8 +49,8 @@ pub struct FinetuneConfig {
     /// it; the IL regression never trains the log-std). `scratch` keeps its config's init.
     /// −4.6 (σ ≈ 0.01): from an SR-100 % student σ 0.1 (−2.3) cut the SR to 6 % within 500k
     /// samples, σ 0.03 kept it at 100 % (docs/results.md, "Fine-tuning noise, the previous action, …");
-    /// from the corner students, which crash within a lap, σ 0.03 episodes return half of the
-    /// deterministic flight PPO is judged by, σ 0.01 episodes nearly all of it.
+    /// from the corner students, which crash within a lap, σ 0.03 training episodes return about
+    /// half of what the evaluated (deterministic) student does, σ 0.01 episodes nearly all of it.
     pub init_log_std: f32,
     pub adaptive: AdaptiveConfig,
     pub pirlnav: PirlnavConfig,
