@@ -2,8 +2,8 @@
 //!
 //! - [`dataset`]: frames + labels + episode links; H-frame windows built on demand.
 //! - [`expert`]: the labeller — a Phase I teacher or the scripted pilot.
-//! - [`collect`](mod@collect): β-mixed rollouts (teacher with probability β per env per step, student
-//!   otherwise), always labelled with the teacher's action.
+//! - [`collect`](mod@collect): β-mixed rollouts (teacher with probability β per env per step,
+//!   student otherwise), always labelled with the teacher's action.
 //! - [`trainer`]: MSE regression of the student's mean onto the labels (Adam, data-parallel).
 //! - [`aux_target`]: the optional auxiliary loss's privileged odometry targets.
 //! - [`schedule`]: the paper's linear-then-constant learning rate and DAgger's β_i.
