@@ -229,11 +229,18 @@ fn causal_conv_forward(conv: &Conv1d, h: Tensor<3>) -> Tensor<3> {
     let (s, d) = (conv.stride, conv.dilation);
     let pad = left_padding(l_in, s, k, d);
     let l_out = l_in.div_ceil(s);
-    let h = if pad > 0 { Tensor::cat(vec![Tensor::zeros([b, pad, c_in], &h.device()), h], 1) } else { h };
-    // Tap j of output t reads padded frame t·s + j·d.
-    let taps: Vec<Tensor<3>> =
-        (0..k).map(|j| h.clone().slice(s![.., j * d..j * d + (l_out - 1) * s + 1; s as isize, ..])).collect();
-    let cols: Tensor<2> = Tensor::cat(taps, 2).reshape([b * l_out, k * c_in]);
+    let cols: Tensor<2> = if k == 1 && s == 1 {
+        // A per-frame layer: the map already is its own column matrix. Skipping the slice and
+        // the concatenation matters in training, where each would copy the map in the backward.
+        h.reshape([b * l_in, c_in])
+    } else {
+        let h = if pad > 0 { Tensor::cat(vec![Tensor::zeros([b, pad, c_in], &h.device()), h], 1) } else { h };
+        // Tap j of output t reads padded frame t·s + j·d.
+        let taps: Vec<Tensor<3>> = (0..k)
+            .map(|j| h.clone().slice(s![.., j * d..j * d + (l_out - 1) * s + 1; s as isize, ..]))
+            .collect();
+        Tensor::cat(taps, 2).reshape([b * l_out, k * c_in])
+    };
     // Rows of the unrolled weight in the columns' order: tap-major, then input channel.
     let w: Tensor<2> = weight.permute([2, 1, 0]).reshape([k * c_in, c_out]);
     let mut y = cols.matmul(w);
@@ -285,7 +292,7 @@ impl TcnEncoder {
 
     /// This stream's conv stack on `[B, H, F]` frames, time-major: `[B, L, C]`.
     fn stream_features(&self, s: &TcnStream, frames: Tensor<3>) -> Tensor<3> {
-        let mut h = frames.narrow(2, s.offset, s.width);
+        let mut h = if s.width == self.frame_dim { frames } else { frames.narrow(2, s.offset, s.width) };
         for conv in &s.convs {
             h = s.activation.apply(causal_conv_forward(conv, h));
         }
