@@ -230,8 +230,8 @@ fn causal_conv_forward(conv: &Conv1d, h: Tensor<3>) -> Tensor<3> {
     let pad = left_padding(l_in, s, k, d);
     let l_out = l_in.div_ceil(s);
     let cols: Tensor<2> = if k == 1 && s == 1 {
-        // A per-frame layer: the map already is its own column matrix. Skipping the slice and
-        // the concatenation matters in training, where each would copy the map in the backward.
+        // A per-frame layer: the map already is its own column matrix, so there is nothing to
+        // unroll (the slice and the one-tap concatenation would only copy it).
         h.reshape([b * l_in, c_in])
     } else {
         let h = if pad > 0 { Tensor::cat(vec![Tensor::zeros([b, pad, c_in], &h.device()), h], 1) } else { h };
