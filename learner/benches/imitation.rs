@@ -11,9 +11,10 @@ use sim::Rng;
 
 const ROWS: usize = 512;
 
-fn student(tcn: Option<TcnConfig>) -> ActorConfig {
-    let mut cfg = ActorConfig::student_corners(32);
-    if let (Some(tcn), NetConfig::Tcn { tcn: t, .. }) = (tcn, &mut cfg.net) {
+/// The default corner student with the given TCN layout.
+fn student_with(tcn: TcnConfig) -> ActorConfig {
+    let mut cfg = ActorConfig::student_corners(tcn.history);
+    if let NetConfig::Tcn { tcn: t, .. } = &mut cfg.net {
         *t = tcn;
     }
     cfg
@@ -24,8 +25,8 @@ fn bench_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("imitation_step");
     g.sample_size(20);
     g.throughput(Throughput::Elements(ROWS as u64));
-    for (kind, tcn) in [("perframe", None), ("strided", Some(TcnConfig::paper_strided(32)))] {
-        let cfg = student(tcn);
+    for (kind, tcn) in [("perframe", TcnConfig::corners(32)), ("strided", TcnConfig::paper_strided(32))] {
+        let cfg = student_with(tcn);
         let mut rng = Rng::new(7);
         let windows: Vec<f32> = (0..ROWS * cfg.obs_dim()).map(|_| rng.range(-1.0, 1.0) as f32).collect();
         let labels: Vec<f32> = (0..ROWS * cfg.action_dim).map(|_| rng.range(-1.0, 1.0) as f32).collect();
