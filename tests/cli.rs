@@ -104,6 +104,19 @@ fn shipped_run_configs_load() {
     }
 }
 
+/// The gRPC twin of the `paper` preset (`configs/paper-splits-ours.toml`) imitates and fine-tunes
+/// with the preset's settings, so the two paths' numbers compare.
+#[test]
+fn the_distributed_paper_config_matches_the_paper_preset() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/paper-splits-ours.toml");
+    let run = coordinator::RunConfig::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let preset = learner::pipeline::PipelineConfig::paper(learner::pipeline::Method::Ours, "splits");
+    assert_eq!(run.il, preset.il);
+    assert_eq!(run.rl.init_log_std, preset.rl.init_log_std);
+    assert_eq!(run.rl.adaptive, preset.rl.adaptive);
+    assert_eq!(run.student, preset.student);
+}
+
 /// `bootfly train teacher` trains Phase I in-process into a run directory and refuses a
 /// malformed teacher config with exit code 64 naming the key.
 #[test]

@@ -112,6 +112,23 @@ impl Default for ImitationConfig {
 }
 
 impl ImitationConfig {
+    /// The `paper` preset's imitation: the defaults with the DAgger schedule that measured best
+    /// on SplitS corners at 5M samples (docs/results.md, "The paper preset's DAgger schedule"):
+    /// 20 rounds with β × 0.85 per round instead of 10 with β halving, and a learning rate that
+    /// restarts every round, from 2e-3 down to `lr_end` over the round. The slower β keeps the
+    /// teacher in the mixture long enough for the rounds to cover the whole track; the restart
+    /// trains the last, most on-policy rounds at a useful rate.
+    pub fn paper_schedule() -> Self {
+        Self {
+            rounds: 20,
+            beta: BetaSchedule { decay: 0.85, ..BetaSchedule::default() },
+            lr_start: 2e-3,
+            lr_decay_fraction: 1.0,
+            lr_per_round: true,
+            ..Self::default()
+        }
+    }
+
     pub fn validate(&self) -> Result<(), LearnerError> {
         let bad = |key, reason: &str| Err(LearnerError::Config { key, reason: reason.to_string() });
         if self.total_steps == 0 {

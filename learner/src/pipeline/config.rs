@@ -139,7 +139,8 @@ fn set_student_history(student: &mut ActorConfig, h: usize) {
 
 impl PipelineConfig {
     /// The paper's budgets: 5M IL + 5M RL samples (RL from scratch gets all 10M), H = 32,
-    /// evaluation with 100 trials of 10 laps / 3000 steps. Teacher: phase I's defaults.
+    /// evaluation with 100 trials of 10 laps / 3000 steps. Teacher: phase I's defaults; imitation:
+    /// [`ImitationConfig::paper_schedule`].
     pub fn paper(method: Method, track: &str) -> Self {
         let env = EnvConfig { track: track.to_string(), ..EnvConfig::default() };
         let mut cfg = Self {
@@ -152,7 +153,7 @@ impl PipelineConfig {
             pixels: PixelsConfig::default(),
             il_init: None,
             student: ActorConfig::student_corners(32),
-            il: ImitationConfig::default(),
+            il: ImitationConfig::paper_schedule(),
             rl: FinetuneConfig::default(),
             eval: EvalConfig::default(),
         };
@@ -170,6 +171,8 @@ impl PipelineConfig {
         t.rollout_steps = 128;
         t.checkpoint_every = 20;
         t.eval = EvalConfig { trials: 0, ..EvalConfig::default() };
+        // Four short rounds: the library's plain schedule (β halving, one decay) suits them.
+        cfg.il = ImitationConfig { method: cfg.il.method, ..ImitationConfig::default() };
         cfg.il.total_steps = 200_000;
         cfg.il.num_envs = 32;
         cfg.il.rounds = 4;
