@@ -201,7 +201,7 @@ fn interrupted_runs_resume_to_the_same_metrics() {
     // Episodes of ≤ 20 steps end inside every α window of 2 × 16 steps.
     cfg.env.max_steps = 20;
     let whole = tmp("resume-whole");
-    run(&cfg, &whole, false, None);
+    let whole_summary = run(&cfg, &whole, false, None).summary;
     let want = deterministic(&whole);
     let alphas: Vec<f64> =
         want.iter().filter(|l| l.phase == "rl").filter_map(|l| l.get("charts/alpha")).collect();
@@ -221,6 +221,13 @@ fn interrupted_runs_resume_to_the_same_metrics() {
     let done = run(&cfg, &cut, true, None);
     assert!(done.finished);
     assert_eq!(deterministic(&cut), want);
+    // The last invocation ran only the rest of RL; the summary still reports every phase.
+    let steps = |s: &learner::pipeline::RunSummary| (s.il_steps, s.rl_steps);
+    assert_eq!(steps(&done.summary), steps(&whole_summary));
+    assert!(done.summary.il_wall_s > 0.0, "{:?}", done.summary);
+    let on_disk: learner::pipeline::RunSummary =
+        serde_json::from_slice(&std::fs::read(cut.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(on_disk, done.summary);
     assert_eq!(
         std::fs::read(cut.join("student.bin")).unwrap(),
         std::fs::read(whole.join("student.bin")).unwrap()

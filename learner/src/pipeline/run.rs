@@ -60,6 +60,28 @@ pub struct RunSummary {
     pub wall_s: f64,
 }
 
+impl RunSummary {
+    /// What an earlier invocation of a resumed run recorded: the phases it finished keep their
+    /// steps and wall times (a phase found finished on disk is not run again, so nothing else
+    /// could report them). A fresh run, or one without the file, starts from zero.
+    fn earlier(dir: &Path, resume: bool) -> Result<Self, LearnerError> {
+        let path = dir.join("summary.json");
+        if !resume || !path.is_file() {
+            return Ok(Self::default());
+        }
+        serde_json::from_slice(&read(&path)?).map_err(|e| LearnerError::Config {
+            key: "summary.json",
+            reason: format!("{}: {e}", path.display()),
+        })
+    }
+
+    /// Written after every phase and at the end, so an interrupted run leaves what it finished.
+    fn save(&mut self, dir: &Path, started: Instant) -> Result<(), LearnerError> {
+        self.wall_s = started.elapsed().as_secs_f64();
+        write(&dir.join("summary.json"), &serde_json::to_vec_pretty(self).map_err(cfg_err)?)
+    }
+}
+
 pub struct PipelineOutcome {
     /// False when stopped early by [`RunOptions::stop`].
     pub finished: bool,
@@ -333,11 +355,16 @@ pub fn run_pipeline(
         }
     }
     let mut metrics = MetricsSink::new(Some(&metrics_path), opts.on_metrics.take())?;
-    let mut summary =
-        RunSummary { method: cfg.method.name().into(), track: track.name.clone(), ..RunSummary::default() };
+    let mut summary = RunSummary {
+        method: cfg.method.name().into(),
+        track: track.name.clone(),
+        ..RunSummary::earlier(dir, opts.resume)?
+    };
     let student_env = cfg.student_env();
-    let unfinished =
-        |summary: RunSummary| PipelineOutcome { finished: false, student: None, table: None, summary };
+    let unfinished = |mut summary: RunSummary| -> Result<PipelineOutcome, LearnerError> {
+        summary.save(dir, started)?;
+        Ok(PipelineOutcome { finished: false, student: None, table: None, summary })
+    };
 
     let obs = student_obs(&cfg, track, dir, &opts, &mut metrics, &mut summary)?;
     let student_input = ActorInput::Student(obs.clone());
@@ -346,6 +373,7 @@ pub fn run_pipeline(
     } else {
         None
     };
+    summary.save(dir, started)?;
 
     let il_student = if let Some(p) = &cfg.il_init {
         let s = Policy::from_bytes(&read(p)?, &opts.device)?;
@@ -366,8 +394,9 @@ pub fn run_pipeline(
         imitation_phase(&cfg, &obs, track, &il_dir, teacher.as_ref(), &opts, &mut metrics, &mut summary)?
     };
     if cfg.method.il().is_some() && il_student.is_none() {
-        return Ok(unfinished(summary));
+        return unfinished(summary);
     }
+    summary.save(dir, started)?;
 
     let final_student = match cfg.method.rl() {
         Some(_) if rl_dir.join("policy.bin").is_file() => {
@@ -398,7 +427,7 @@ pub fn run_pipeline(
             summary.rl_steps = out.env_steps;
             summary.rl_wall_s = out.wall_s;
             if !out.finished {
-                return Ok(unfinished(summary));
+                return unfinished(summary);
             }
             out.policy
         }
@@ -438,8 +467,6 @@ pub fn run_pipeline(
     };
     table.write(dir)?;
     write_plots(dir, &read_metrics(&metrics_path)?)?;
-    summary.wall_s = started.elapsed().as_secs_f64();
-    let json = serde_json::to_vec_pretty(&summary).map_err(cfg_err)?;
-    write(&dir.join("summary.json"), &json)?;
+    summary.save(dir, started)?;
     Ok(PipelineOutcome { finished: true, student: Some(final_student), table: Some(table), summary })
 }
