@@ -10,6 +10,7 @@
 //!   range and a freezable actor ([`PpoHyper`]) for Algorithm 1 and PIRLNav, and an optional
 //!   asymmetric critic (the critic's input is the batch's privileged `critic_obs`).
 //! - [`teacher`]: Phase I — `teacher::train` runs PPO on a track with checkpoints and metrics.
+//! - [`best`]: the best-evaluated policy of a training run, kept beside its rolling checkpoint.
 //! - [`checkpoint`]: save/restore a learner (weights, normalisers, Adam state, RNG, counters).
 //! - [`imitation`]: Phase II — BC and DAgger on a frame dataset with H-frame windows built on
 //!   demand.
@@ -25,6 +26,7 @@
 //!
 //! Invariant: nothing here names a burn backend; callers hand in a `Device`.
 
+pub mod best;
 pub mod checkpoint;
 pub mod encoder_pretrain;
 pub mod error;

@@ -17,7 +17,8 @@ use policy::{ActorConfig, CriticConfig, Policy};
 use serde::{Deserialize, Serialize};
 use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, ObsNoise, TEACHER_OBS_DIM, Track, VecEnv};
 
-use crate::checkpoint::{write_dir_atomic, write_file_atomic};
+use crate::best::BestSoFar;
+use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
 use crate::ppo::{PpoConfig, PpoLearner, UpdateStats};
@@ -188,31 +189,6 @@ struct TrainState {
     best: Option<BestSoFar>,
 }
 
-/// The best periodic evaluation of a run, kept because PPO can collapse late (a Kidney run lost
-/// a lapping policy at 13M of 25M steps, and its single rolling checkpoint with it). Ranked by
-/// mean return, what PPO maximises: it grows with every gate flown and loses the rest of the
-/// episode at a crash. Not by success rate, which counts a hover to the time limit as a success
-/// (a Kidney run scored SR 40 % with return 14.7 at 1.2M steps, before it could lap). Ties keep
-/// the earlier policy.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct BestSoFar {
-    pub iteration: u64,
-    pub env_steps: u64,
-    pub success_rate: f64,
-    pub mean_return: f64,
-}
-
-impl BestSoFar {
-    fn of(iteration: u64, env_steps: u64, r: &EvalReport) -> Self {
-        Self { iteration, env_steps, success_rate: r.success_rate, mean_return: r.mean_return }
-    }
-
-    /// Whether `self` ranks strictly above `other`.
-    pub fn beats(&self, other: &Self) -> bool {
-        self.mean_return > other.mean_return
-    }
-}
-
 /// Options that are not part of the experiment's definition.
 pub struct TrainOptions<'a> {
     pub out_dir: Option<&'a Path>,
@@ -250,13 +226,7 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
             let mut state: TrainState = serde_json::from_slice(&bytes).map_err(|e| {
                 LearnerError::Checkpoint { path: p.display().to_string(), reason: e.to_string() }
             })?;
-            // A best found after the last checkpoint is on disk only; do not let a worse one
-            // overwrite it.
-            if let Some(on_disk) = opts.out_dir.and_then(read_best)
-                && state.best.as_ref().is_none_or(|b| on_disk.beats(b))
-            {
-                state.best = Some(on_disk);
-            }
+            state.best = BestSoFar::reconcile(state.best.take(), opts.out_dir);
             (learner, state)
         }
         None => (
@@ -358,10 +328,7 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
             let policy = learner.policy()?;
             let r = evaluate_policy(&policy, ActorInput::Teacher, &env_cfg, track.clone(), &cfg.eval)?;
             let candidate = BestSoFar::of(state.iteration, state.env_steps, &r);
-            if state.best.as_ref().is_none_or(|b| candidate.beats(b)) {
-                save_best(opts.out_dir, &policy, &candidate)?;
-                state.best = Some(candidate);
-            }
+            BestSoFar::offer(&mut state.best, candidate, &policy, opts.out_dir)?;
             last_eval = Some(r.clone());
             Some(strip_evaluation_episodes(r))
         } else {
@@ -429,34 +396,9 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
     })
 }
 
-/// `best.json` of a run directory, if it has a readable one.
-fn read_best(dir: &Path) -> Option<BestSoFar> {
-    serde_json::from_slice(&fs::read(dir.join("best.json")).ok()?).ok()
-}
-
-/// Write `best_policy.bin` and `best.json` (each atomically, so a kill leaves the previous pair).
-fn save_best(out_dir: Option<&Path>, policy: &Policy, best: &BestSoFar) -> Result<(), LearnerError> {
-    let Some(dir) = out_dir else {
-        return Ok(());
-    };
-    let json = serde_json::to_vec_pretty(best)
-        .map_err(|e| LearnerError::Checkpoint { path: "best.json".into(), reason: e.to_string() })?;
-    write_file_atomic(&dir.join("best_policy.bin"), &policy.to_bytes()?)?;
-    write_file_atomic(&dir.join("best.json"), &json)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn best_so_far_ranks_by_return_not_by_success_rate() {
-        let b =
-            |success_rate, mean_return| BestSoFar { iteration: 0, env_steps: 0, success_rate, mean_return };
-        assert!(b(39.0, 537.0).beats(&b(40.0, 14.7)), "lapping beats hovering to the time limit");
-        assert!(b(90.0, 11.0).beats(&b(90.0, 10.0)));
-        assert!(!b(100.0, 10.0).beats(&b(90.0, 10.0)), "a tie keeps the earlier policy");
-    }
 
     /// A partial `[ppo]` table changes the keys it names and keeps the teacher's epochs and
     /// minibatches (not `PpoConfig::default()`'s); a misspelt key still fails, by name.

@@ -86,7 +86,12 @@ fn every_method_writes_a_complete_run_directory() {
             assert!(dir.join(f).is_file(), "{method:?}: {f} missing");
         }
         let table = out.table.unwrap();
-        let names: Vec<&str> = table.rows.iter().map(|r| r.policy.as_str()).collect();
+        let mut names: Vec<&str> = table.rows.iter().map(|r| r.policy.as_str()).collect();
+        if method.rl().is_some() {
+            let best = names.pop().unwrap();
+            let prefix = format!("{} (best rl eval, update ", method.name());
+            assert!(best.starts_with(&prefix), "{method:?}: last row {best}");
+        }
         let want: &[&str] = match method {
             Method::Bc => &["teacher", "bc"],
             Method::Dagger => &["teacher", "dagger"],
@@ -108,6 +113,22 @@ fn every_method_writes_a_complete_run_directory() {
             let rl: Vec<&MetricsLine> = lines.iter().filter(|l| l.phase == "rl").collect();
             assert!(rl.iter().any(|l| l.get("losses/value_loss").is_some()), "{method:?}");
             assert!(rl.iter().any(|l| l.get("charts/lr_actor").is_some()), "{method:?}");
+            // The kept policy is the phase's highest evaluation (the earliest of equals), named by
+            // the updates behind it: Ours' line k + 1 carries the α evaluation made before update
+            // k + 1, the other methods evaluate after the update of their line.
+            let updates_done = |l: &MetricsLine| match method {
+                Method::Ours => l.iteration.saturating_sub(1),
+                _ => l.iteration,
+            };
+            let evals: Vec<(u64, f64)> =
+                rl.iter().filter_map(|l| Some((updates_done(l), l.get("eval/mean_return")?))).collect();
+            let top = evals.iter().fold(evals[0], |b, e| if e.1 > b.1 { *e } else { b });
+            let best: learner::best::BestSoFar =
+                serde_json::from_slice(&std::fs::read(dir.join("rl/best.json")).unwrap()).unwrap();
+            assert_eq!((best.iteration, best.mean_return), top, "{method:?}: {evals:?}");
+            assert!(dir.join("rl/best_policy.bin").is_file());
+            let row = table.rows.last().unwrap();
+            assert_eq!(row.policy, format!("{} (best rl eval, update {})", method.name(), top.0));
         }
         if method.il().is_some() {
             assert!(
@@ -158,7 +179,8 @@ fn the_scripted_pilot_can_be_the_expert() {
         PipelineConfig { method: Method::Ours, il_init: Some(dir.join("student.bin")), ..tiny(Method::Ours) };
     let out = run(&cfg, &ours, false, None);
     let names: Vec<String> = out.table.unwrap().rows.into_iter().map(|r| r.policy).collect();
-    assert_eq!(names, ["dagger (init)", "ours"]);
+    assert_eq!(names[..2], ["dagger (init)", "ours"]);
+    assert!(names[2].starts_with("ours (best rl eval, update "), "{names:?}");
     assert!(!ours.join("il").exists() && !ours.join("teacher").exists());
     assert_eq!((out.summary.il_steps, out.summary.teacher_steps), (0, 0));
     let bad = PipelineConfig { method: Method::Dagger, ..cfg };
@@ -228,10 +250,9 @@ fn interrupted_runs_resume_to_the_same_metrics() {
     let on_disk: learner::pipeline::RunSummary =
         serde_json::from_slice(&std::fs::read(cut.join("summary.json")).unwrap()).unwrap();
     assert_eq!(on_disk, done.summary);
-    assert_eq!(
-        std::fs::read(cut.join("student.bin")).unwrap(),
-        std::fs::read(whole.join("student.bin")).unwrap()
-    );
+    for f in ["student.bin", "rl/best_policy.bin", "rl/best.json"] {
+        assert_eq!(std::fs::read(cut.join(f)).unwrap(), std::fs::read(whole.join(f)).unwrap(), "{f}");
+    }
 
     // Resuming with another config is refused.
     let track = Track::builtin("splits").unwrap();

@@ -170,7 +170,7 @@ fn periodic_evaluation_keeps_the_best_policy_so_far() {
     };
     let opts = TrainOptions { out_dir: Some(&dir), resume: None, device: Device::flex(), on_iteration: None };
     train(&cfg, TrainOptions { on_iteration: Some(&mut cb), ..opts }).unwrap();
-    let read_best = || -> learner::teacher::BestSoFar {
+    let read_best = || -> learner::best::BestSoFar {
         serde_json::from_slice(&std::fs::read(dir.join("best.json")).unwrap()).unwrap()
     };
     let best = read_best();
@@ -200,7 +200,7 @@ fn periodic_evaluation_keeps_the_best_policy_so_far() {
     // A best written after the last checkpoint (kill between the two) is not overwritten by a
     // worse evaluation of the resumed run.
     let newer =
-        learner::teacher::BestSoFar { iteration: 999, env_steps: 0, success_rate: 0.0, mean_return: 1e9 };
+        learner::best::BestSoFar { iteration: 999, env_steps: 0, success_rate: 0.0, mean_return: 1e9 };
     std::fs::write(dir.join("best.json"), serde_json::to_vec(&newer).unwrap()).unwrap();
     let again = TeacherConfig { total_steps: more.total_steps + 8 * 16, ..cfg.clone() };
     let opts = TrainOptions {

@@ -6,7 +6,9 @@
 //! re-evaluates α when k is a multiple of N), one rollout is collected with the current policy,
 //! and PPO updates. Environments restart at every checkpoint boundary from a seed derived from
 //! (seed, segment), so a resumed run continues exactly where it stopped. Under `dir`:
-//! `checkpoint/` (the PPO learner's files + `finetune.json`) and, at the end, `policy.bin`.
+//! `checkpoint/` (the PPO learner's files + `finetune.json`), `best_policy.bin` + `best.json`
+//! (the best-evaluated policy of the phase, its starting policy included, see [`BestSoFar`]) and,
+//! at the end, `policy.bin`.
 
 use std::fs;
 use std::path::Path;
@@ -17,6 +19,7 @@ use policy::{ActorConfig, Critic, CriticConfig, Policy};
 use serde::{Deserialize, Serialize};
 use sim::{EnvConfig, EvalReport, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 
+use crate::best::BestSoFar;
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
 use crate::eval::evaluate_policy;
@@ -42,6 +45,9 @@ struct RlState {
     adaptive: Option<AdaptiveState>,
     /// Training-episode returns since the last α update (`AlphaSource::Rollout`): sum, count.
     window: (f64, u64),
+    /// Absent in checkpoints written before the phase kept its best policy.
+    #[serde(default)]
+    best: Option<BestSoFar>,
 }
 
 /// Everything one Phase III run needs.
@@ -72,6 +78,8 @@ pub struct RlOutcome {
     pub finished: bool,
     pub adaptive: Option<AdaptiveState>,
     pub last_eval: Option<EvalReport>,
+    /// The best of the phase's evaluations (its policy is `best_policy.bin`); `None` without any.
+    pub best: Option<BestSoFar>,
     pub wall_s: f64,
 }
 
@@ -214,7 +222,11 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
     let ckpt = s.dir.map(|d| d.join("checkpoint"));
     let resume_from = ckpt.as_ref().filter(|c| s.resume && c.join("finetune.json").is_file());
     let (mut learner, mut st) = match resume_from {
-        Some(c) => (PpoLearner::load(c, &s.device)?, read_state(c)?),
+        Some(c) => {
+            let mut st = read_state(c)?;
+            st.best = BestSoFar::reconcile(st.best.take(), s.dir);
+            (PpoLearner::load(c, &s.device)?, st)
+        }
         None => (new_learner(s)?, RlState::default()),
     };
     let started = Instant::now();
@@ -226,7 +238,9 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
     // warm-up's training return, measured below; the evaluation is still logged as a baseline).
     let alpha_source = cfg.adaptive.alpha_source;
     if s.method == RlMethod::Ours && st.iteration == 0 && st.adaptive.is_none() {
-        let r = evaluate(s, &learner.policy()?)?;
+        let policy = learner.policy()?;
+        let r = evaluate(s, &policy)?;
+        BestSoFar::offer(&mut st.best, BestSoFar::of(0, 0, &r), &policy, s.dir)?;
         let mut line = MetricsLine::new(PHASE, 0, 0);
         if alpha_source == AlphaSource::Eval {
             let state = AdaptiveState::new(&cfg.adaptive, r.mean_return);
@@ -275,7 +289,9 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
             RlMethod::Ours => {
                 let a = &cfg.adaptive;
                 if a.evaluates_at(k) {
-                    let ev = evaluate(s, &learner.policy()?)?;
+                    let policy = learner.policy()?;
+                    let ev = evaluate(s, &policy)?;
+                    BestSoFar::offer(&mut st.best, BestSoFar::of(k, st.env_steps, &ev), &policy, s.dir)?;
                     let r = match alpha_source {
                         AlphaSource::Eval => Some(ev.mean_return),
                         AlphaSource::Rollout => {
@@ -322,7 +338,9 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
             && cfg.eval_every > 0
             && st.iteration.is_multiple_of(cfg.eval_every as u64)
         {
-            let r = evaluate(s, &learner.policy()?)?;
+            let policy = learner.policy()?;
+            let r = evaluate(s, &policy)?;
+            BestSoFar::offer(&mut st.best, BestSoFar::of(st.iteration, st.env_steps, &r), &policy, s.dir)?;
             eval_metrics(&mut line, &r);
             last_eval = Some(r);
         }
@@ -358,6 +376,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
                 finished: false,
                 adaptive: st.adaptive.clone(),
                 last_eval,
+                best: st.best.clone(),
                 wall_s: st.wall_s,
             });
         }
@@ -375,6 +394,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
         finished: true,
         adaptive: st.adaptive,
         last_eval,
+        best: st.best,
         wall_s: st.wall_s,
     })
 }

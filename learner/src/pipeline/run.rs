@@ -12,6 +12,7 @@ use policy::{FrozenEncoder, Policy};
 use serde::{Deserialize, Serialize};
 use sim::{EnvConfig, TEACHER_OBS_DIM, Track};
 
+use crate::best;
 use crate::checkpoint::write_dir_atomic;
 use crate::encoder_pretrain::pretrain;
 use crate::error::LearnerError;
@@ -454,8 +455,16 @@ pub fn run_pipeline(
         let r = evaluate_policy(s, student_input.clone(), &student_env, track.clone(), &cfg.eval)?;
         rows.push(EvalRow::new(name, &r));
     }
-    let r = evaluate_policy(&final_student, student_input, &student_env, track.clone(), &cfg.eval)?;
+    let r = evaluate_policy(&final_student, student_input.clone(), &student_env, track.clone(), &cfg.eval)?;
     rows.push(EvalRow::new(cfg.method.name(), &r));
+    // The phase's best-evaluated policy, on the same protocol. It was picked on `rl.eval`'s
+    // trials, which with the default seeds are the first of these, so read it as an upper bound.
+    if let (Some(_), Some(best)) = (cfg.method.rl(), best::read(&rl_dir)) {
+        let policy = Policy::from_bytes(&read(&rl_dir.join("best_policy.bin"))?, &opts.device)?;
+        let r = evaluate_policy(&policy, student_input, &student_env, track.clone(), &cfg.eval)?;
+        let name = format!("{} (best rl eval, update {})", cfg.method.name(), best.iteration);
+        rows.push(EvalRow::new(&name, &r));
+    }
     summary.eval_wall_s = t_eval.elapsed().as_secs_f64();
     let table = EvalTable {
         track: track.name.clone(),
