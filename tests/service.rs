@@ -292,6 +292,31 @@ fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
     }
     assert!(log.contains("sent alpha"), "{log}");
     assert!(log.contains("run finished: 6144/6144 samples"), "{log}");
+
+    // The coordinator keeps the fine-tuning phase's best-evaluated policy: the first of the
+    // highest-return RL evaluations it logged, r_init's (the DAgger student) included.
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("coordinator.json")).unwrap()).unwrap();
+    let rl_evals: Vec<&serde_json::Value> = state["evals"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["phase"] == proto::v1::Phase::Rl as i32)
+        .collect();
+    assert!(rl_evals.len() >= 2, "r_init, α and the phase's end: {state}");
+    let want = rl_evals
+        .iter()
+        .fold(rl_evals[0], |b, e| if e["mean_return"].as_f64() > b["mean_return"].as_f64() { e } else { b });
+    let best: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("rl/best.json")).unwrap()).unwrap();
+    assert_eq!(best["iteration"], want["policy_version"], "{best} vs {state}");
+    assert_eq!(best["env_steps"], want["at_samples"], "{best} vs {state}");
+    assert_eq!(best["mean_return"], want["mean_return"], "{best} vs {state}");
+    assert_eq!(summary["best_rl"], best, "{summary}");
+    let weights = std::fs::read(run.join("rl/best_policy.bin")).unwrap();
+    let device = policy::burn::tensor::Device::flex();
+    assert!(policy::Policy::from_bytes(&weights, &device).is_ok(), "rl/best_policy.bin does not load");
+    assert!(text.contains("best fine-tuning evaluation: policy v"), "{text}");
 }
 
 /// A pixel student across processes: the coordinator hands the encoder to the actors, which

@@ -26,13 +26,22 @@ pub fn phase_name(p: Phase) -> &'static str {
     }
 }
 
+/// What one evaluation of the learner's policy gave.
+pub struct Evaluated {
+    pub evaluation: Evaluation,
+    /// The recorded flights (`plan.eval_flights` of them) for the run log.
+    pub flights: Vec<Flight>,
+    /// The evaluated policy, as the learner served it (`Policy::to_bytes`).
+    pub weights: Vec<u8>,
+}
+
 /// Evaluates the policy the learner serves now (off the async runtime).
 pub async fn evaluate(
     cfg: &RunConfig,
     policy: &mut PolicyServiceClient<AuthChannel>,
     client: &ClientConfig,
     at_samples: u64,
-) -> Result<(Evaluation, Vec<Flight>), CoordinatorError> {
+) -> Result<Evaluated, CoordinatorError> {
     let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: None })).await;
     let snap = snap.map_err(|s| CoordinatorError::LearnerRpc(s.to_string()))?.into_inner();
     if snap.unchanged {
@@ -42,9 +51,9 @@ pub async fn evaluate(
     let (phase, version) = (snap.phase(), snap.version);
     let student = snap.obs_mode() != ObsMode::State;
     let flights = cfg.plan.eval_flights;
+    let weights = snap.weights;
     let evaluated = tokio::task::spawn_blocking(move || -> Result<_, CoordinatorError> {
-        let policy =
-            Policy::from_bytes(&snap.weights, &Device::flex()).map_err(learner::LearnerError::from)?;
+        let policy = Policy::from_bytes(&weights, &Device::flex()).map_err(learner::LearnerError::from)?;
         let mut env = cfg.teacher.env.clone();
         let (input, protocol) = if student {
             env.student_obs = true;
@@ -56,12 +65,14 @@ pub async fn evaluate(
             (ActorInput::Teacher, cfg.teacher.eval)
         };
         let track = sim::Track::builtin(&env.track).map_err(|e| learner::LearnerError::Sim(e.to_string()))?;
-        Ok(learner::evaluate_policy_recorded(&policy, input, &env, track, &protocol, flights)?)
+        let (report, flights) =
+            learner::evaluate_policy_recorded(&policy, input, &env, track, &protocol, flights)?;
+        Ok((report, flights, weights))
     })
     .await
     .map_err(|e| CoordinatorError::LearnerRpc(format!("evaluation task: {e}")))??;
-    let (report, flights) = evaluated;
-    let e = Evaluation {
+    let (report, flights, weights) = evaluated;
+    let evaluation = Evaluation {
         phase: phase.into(),
         policy_version: version,
         at_samples,
@@ -72,7 +83,7 @@ pub async fn evaluate(
         mean_return: report.mean_return,
         unix_time_ms: crate::run::unix_ms(),
     };
-    Ok((e, flights))
+    Ok(Evaluated { evaluation, flights, weights })
 }
 
 pub fn eval_json(e: &Evaluation) -> serde_json::Value {

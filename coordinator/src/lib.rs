@@ -35,5 +35,5 @@ pub use error::CoordinatorError;
 pub use eval::phase_name;
 pub use mcap_log::RunLog;
 pub use registry::Registry;
-pub use run::{CoordinatorOptions, RunOutcome};
+pub use run::{CoordinatorOptions, RunOutcome, best_rl_dir};
 pub use service::CoordinatorService;

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use learner::best::BestSoFar;
 use learner::finetune::AdaptiveState;
 use proto::v1::learner_service_client::LearnerServiceClient;
 use proto::v1::policy_service_client::PolicyServiceClient;
@@ -28,7 +29,7 @@ use transport::{AuthChannel, AuthToken, ClientConfig, GrpcServer, ServerConfig};
 use crate::checkpoint::{self, CoordinatorState, SavedEval};
 use crate::config::RunConfig;
 use crate::error::CoordinatorError;
-use crate::eval::{eval_json, evaluate, phase_name};
+use crate::eval::{Evaluated, eval_json, evaluate, phase_name};
 use crate::mcap_log::{CONFIG_SCHEMA, EVAL_SCHEMA, RunLog, SCALAR_SCHEMA, STATUS_SCHEMA, now_ns};
 use sim::RenderConfig;
 
@@ -133,6 +134,8 @@ pub async fn run(
     // A restarted coordinator continues the run's bookkeeping; the learner holds the counts.
     let saved = CoordinatorState::load(&opts.run_dir)?;
     let restarts = saved.as_ref().map_or(0, |s| s.restarts + 1);
+    // A restart continues the best-so-far it wrote; a new run in an old directory starts afresh.
+    let best = if saved.is_some() { learner::best::read(&best_rl_dir(&opts.run_dir)) } else { None };
     let mcap_path = checkpoint::mcap_path(&opts.run_dir, restarts);
     let mut log = RunLog::create(&mcap_path)?;
     log.write("/config", CONFIG_SCHEMA, &serde_json::to_value(&cfg).unwrap_or_default())?;
@@ -187,6 +190,7 @@ pub async fn run(
         r_init: None,
         answered: None,
         gates_logged: false,
+        best,
     };
     let result = d.drive(&mut c, shutdown).await;
     let done = std::mem::take(&mut d.done);
@@ -234,13 +238,33 @@ struct Driver<'a> {
     answered: Option<(u64, u32)>,
     /// Whether this start's MCAP segment has the track's gates yet.
     gates_logged: bool,
+    /// The fine-tuning phase's best evaluation; its policy is under [`best_rl_dir`].
+    best: Option<BestSoFar>,
+}
+
+/// Where the coordinator keeps the fine-tuning phase's best-evaluated policy:
+/// `<run dir>/rl/best_policy.bin` + `best.json`, as the in-process pipeline does (PPO can lose a
+/// good policy late; the learner's `rl/policy.bin` is the last one).
+pub fn best_rl_dir(run_dir: &Path) -> PathBuf {
+    run_dir.join("rl")
 }
 
 impl Driver<'_> {
     async fn eval_now(&mut self, c: &mut Clients, at: u64) -> Result<Evaluation, CoordinatorError> {
         let t0 = now_ns();
-        let (e, flights) = evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
+        let Evaluated { evaluation: e, flights, weights } =
+            evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
         self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
+        if e.phase() == Phase::Rl {
+            // Before `self.save()`, like the in-process pipeline's: a restart reads the pair back.
+            let candidate = BestSoFar {
+                iteration: e.policy_version,
+                env_steps: e.at_samples,
+                success_rate: e.success_rate,
+                mean_return: e.mean_return,
+            };
+            BestSoFar::offer_bytes(&mut self.best, candidate, &weights, &best_rl_dir(self.run_dir))?;
+        }
         if !flights.is_empty() {
             let env = &self.cfg.teacher.env;
             let track = sim::Track::builtin(&env.track).map_err(|err| CoordinatorError::Config {

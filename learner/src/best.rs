@@ -19,7 +19,8 @@ use crate::error::LearnerError;
 /// Ties keep the earlier policy.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BestSoFar {
-    /// Updates done when it was evaluated (0: the policy a fine-tuning run started from).
+    /// Updates done when it was evaluated (0: the policy a fine-tuning run started from); in
+    /// the distributed service's `rl/best.json`, the learner's policy version.
     pub iteration: u64,
     pub env_steps: u64,
     pub success_rate: f64,
@@ -45,7 +46,24 @@ impl BestSoFar {
         dir: Option<&Path>,
     ) -> Result<(), LearnerError> {
         if best.as_ref().is_none_or(|b| candidate.beats(b)) {
-            save(dir, policy, &candidate)?;
+            if let Some(dir) = dir {
+                save(dir, &policy.to_bytes()?, &candidate)?;
+            }
+            *best = Some(candidate);
+        }
+        Ok(())
+    }
+
+    /// [`Self::offer`] for a policy already serialised (the bytes of [`Policy::to_bytes`]), as
+    /// the coordinator holds the weights it fetched from the learner to evaluate.
+    pub fn offer_bytes(
+        best: &mut Option<Self>,
+        candidate: Self,
+        policy_bytes: &[u8],
+        dir: &Path,
+    ) -> Result<(), LearnerError> {
+        if best.as_ref().is_none_or(|b| candidate.beats(b)) {
+            save(dir, policy_bytes, &candidate)?;
             *best = Some(candidate);
         }
         Ok(())
@@ -68,14 +86,11 @@ pub fn read(dir: &Path) -> Option<BestSoFar> {
     serde_json::from_slice(&fs::read(dir.join("best.json")).ok()?).ok()
 }
 
-fn save(dir: Option<&Path>, policy: &Policy, best: &BestSoFar) -> Result<(), LearnerError> {
-    let Some(dir) = dir else {
-        return Ok(());
-    };
+fn save(dir: &Path, policy_bytes: &[u8], best: &BestSoFar) -> Result<(), LearnerError> {
     let json = serde_json::to_vec_pretty(best)
         .map_err(|e| LearnerError::Checkpoint { path: "best.json".into(), reason: e.to_string() })?;
     fs::create_dir_all(dir).map_err(|e| LearnerError::io(dir, e))?;
-    write_file_atomic(&dir.join("best_policy.bin"), &policy.to_bytes()?)?;
+    write_file_atomic(&dir.join("best_policy.bin"), policy_bytes)?;
     write_file_atomic(&dir.join("best.json"), &json)
 }
 

@@ -225,6 +225,9 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let accepted: u64 = phases.iter().map(|p| p["accepted_samples"].as_u64().unwrap_or(0)).sum();
     let budget: u64 = cfg.phases().iter().map(|p| p.budget_samples).sum();
     let learner_sps = last.as_ref().and_then(|s| s.learner.as_ref()).map_or(0.0, |l| l.samples_per_second);
+    // The fine-tuning phase's best evaluation (by the coordinator, on `rl.eval`); its policy is
+    // `rl/best_policy.bin`, the last one `learner/rl/policy.bin`.
+    let best_rl = learner::best::read(&coordinator::best_rl_dir(&dir));
     let summary = serde_json::json!({
         "accepted_samples": accepted,
         "budget_samples": budget,
@@ -233,6 +236,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         "wall_s": wall,
         "samples_per_second_wall": accepted as f64 / wall.max(1e-9),
         "learner_samples_per_second": learner_sps,
+        "best_rl": best_rl,
     });
     std::fs::write(dir.join("summary.json"), serde_json::to_vec_pretty(&summary)?)?;
     println!(
@@ -240,6 +244,16 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         accepted as f64 / wall.max(1e-9),
         dir.display()
     );
+    if let Some(b) = &best_rl {
+        println!(
+            "best fine-tuning evaluation: policy v{} at {} samples, SR {:.1} %, return {:.2}: {}",
+            b.iteration,
+            b.env_steps,
+            b.success_rate,
+            b.mean_return,
+            coordinator::best_rl_dir(&dir).join("best_policy.bin").display()
+        );
+    }
     if let Some(mut s) = last {
         // The last poll can predate the final update; the counts are the learner's checkpoints.
         for row in &mut s.phases {

@@ -78,8 +78,6 @@ pub struct RlOutcome {
     pub finished: bool,
     pub adaptive: Option<AdaptiveState>,
     pub last_eval: Option<EvalReport>,
-    /// The best of the phase's evaluations (its policy is `best_policy.bin`); `None` without any.
-    pub best: Option<BestSoFar>,
     pub wall_s: f64,
 }
 
@@ -154,6 +152,21 @@ fn evaluate(s: &RlSetup<'_>, policy: &Policy) -> Result<EvalReport, LearnerError
     let mut r =
         evaluate_policy(policy, ActorInput::Student(s.obs.clone()), s.env, s.track.clone(), &s.cfg.eval)?;
     r.episodes.clear();
+    Ok(r)
+}
+
+/// Evaluates the learner's current policy and offers it as the phase's best so far (written to
+/// `best_policy.bin` when it beats the last one).
+fn evaluate_and_offer(
+    s: &RlSetup<'_>,
+    learner: &PpoLearner,
+    best: &mut Option<BestSoFar>,
+    iteration: u64,
+    env_steps: u64,
+) -> Result<EvalReport, LearnerError> {
+    let policy = learner.policy()?;
+    let r = evaluate(s, &policy)?;
+    BestSoFar::offer(best, BestSoFar::of(iteration, env_steps, &r), &policy, s.dir)?;
     Ok(r)
 }
 
@@ -238,9 +251,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
     // warm-up's training return, measured below; the evaluation is still logged as a baseline).
     let alpha_source = cfg.adaptive.alpha_source;
     if s.method == RlMethod::Ours && st.iteration == 0 && st.adaptive.is_none() {
-        let policy = learner.policy()?;
-        let r = evaluate(s, &policy)?;
-        BestSoFar::offer(&mut st.best, BestSoFar::of(0, 0, &r), &policy, s.dir)?;
+        let r = evaluate_and_offer(s, &learner, &mut st.best, 0, 0)?;
         let mut line = MetricsLine::new(PHASE, 0, 0);
         if alpha_source == AlphaSource::Eval {
             let state = AdaptiveState::new(&cfg.adaptive, r.mean_return);
@@ -289,9 +300,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
             RlMethod::Ours => {
                 let a = &cfg.adaptive;
                 if a.evaluates_at(k) {
-                    let policy = learner.policy()?;
-                    let ev = evaluate(s, &policy)?;
-                    BestSoFar::offer(&mut st.best, BestSoFar::of(k, st.env_steps, &ev), &policy, s.dir)?;
+                    let ev = evaluate_and_offer(s, &learner, &mut st.best, k, st.env_steps)?;
                     let r = match alpha_source {
                         AlphaSource::Eval => Some(ev.mean_return),
                         AlphaSource::Rollout => {
@@ -338,9 +347,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
             && cfg.eval_every > 0
             && st.iteration.is_multiple_of(cfg.eval_every as u64)
         {
-            let policy = learner.policy()?;
-            let r = evaluate(s, &policy)?;
-            BestSoFar::offer(&mut st.best, BestSoFar::of(st.iteration, st.env_steps, &r), &policy, s.dir)?;
+            let r = evaluate_and_offer(s, &learner, &mut st.best, st.iteration, st.env_steps)?;
             eval_metrics(&mut line, &r);
             last_eval = Some(r);
         }
@@ -376,7 +383,6 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
                 finished: false,
                 adaptive: st.adaptive.clone(),
                 last_eval,
-                best: st.best.clone(),
                 wall_s: st.wall_s,
             });
         }
@@ -394,7 +400,6 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
         finished: true,
         adaptive: st.adaptive,
         last_eval,
-        best: st.best,
         wall_s: st.wall_s,
     })
 }
