@@ -114,6 +114,7 @@ fn the_distributed_paper_config_matches_the_paper_preset() {
     assert_eq!(run.il, preset.il);
     assert_eq!(run.rl.init_log_std, preset.rl.init_log_std);
     assert_eq!(run.rl.adaptive, preset.rl.adaptive);
+    assert_eq!((run.rl.eval, run.rl.select), (preset.rl.eval, preset.rl.select));
     assert_eq!(run.student, preset.student);
 }
 

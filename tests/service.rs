@@ -241,6 +241,10 @@ interval = 1
 trials = 2
 max_laps = 1
 max_steps = 120
+[rl.select]
+trials = 2
+max_laps = 1
+max_steps = 120
 ";
     std::fs::write(&cfg, text).unwrap();
     cfg
@@ -293,25 +297,34 @@ fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
     assert!(log.contains("sent alpha"), "{log}");
     assert!(log.contains("run finished: 6144/6144 samples"), "{log}");
 
-    // The coordinator keeps the fine-tuning phase's best-evaluated policy: the first of the
-    // highest-return RL evaluations it logged, r_init's (the DAgger student) included.
+    // The coordinator keeps the fine-tuning phase's best-evaluated policy: ranked on `rl.select`,
+    // which it runs beside every RL evaluation (r_init's of the DAgger student included) and logs
+    // on /eval/select; the first of the highest returns.
     let state: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("coordinator.json")).unwrap()).unwrap();
-    let rl_evals: Vec<&serde_json::Value> = state["evals"]
+    let rl_evals = state["evals"]
         .as_array()
         .unwrap()
         .iter()
         .filter(|e| e["phase"] == proto::v1::Phase::Rl as i32)
+        .count();
+    let bytes = std::fs::read(run.join("run.mcap")).unwrap();
+    let selections: Vec<serde_json::Value> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .filter_map(Result::ok)
+        .filter(|m| m.channel.topic == "/eval/select")
+        .map(|m| serde_json::from_slice(&m.data).unwrap())
         .collect();
-    assert!(rl_evals.len() >= 2, "r_init, α and the phase's end: {state}");
-    let want = rl_evals
-        .iter()
-        .fold(rl_evals[0], |b, e| if e["mean_return"].as_f64() > b["mean_return"].as_f64() { e } else { b });
+    assert!(selections.len() >= 2, "r_init, α and the phase's end: {selections:?}");
+    assert_eq!(selections.len(), rl_evals, "{selections:?} vs {state}");
+    let want = selections.iter().fold(&selections[0], |b, e| {
+        if e["mean_return"].as_f64() > b["mean_return"].as_f64() { e } else { b }
+    });
     let best: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("rl/best.json")).unwrap()).unwrap();
-    assert_eq!(best["iteration"], want["policy_version"], "{best} vs {state}");
-    assert_eq!(best["env_steps"], want["at_samples"], "{best} vs {state}");
-    assert_eq!(best["mean_return"], want["mean_return"], "{best} vs {state}");
+    assert_eq!(best["iteration"], want["policy_version"], "{best} vs {want}");
+    assert_eq!(best["env_steps"], want["at_samples"], "{best} vs {want}");
+    assert_eq!(best["mean_return"], want["mean_return"], "{best} vs {want}");
     assert_eq!(summary["best_rl"], best, "{summary}");
     let weights = std::fs::read(run.join("rl/best_policy.bin")).unwrap();
     let device = policy::burn::tensor::Device::flex();

@@ -33,6 +33,9 @@ pub struct Evaluated {
     pub flights: Vec<Flight>,
     /// The evaluated policy, as the learner served it (`Policy::to_bytes`).
     pub weights: Vec<u8>,
+    /// A fine-tuned student's evaluation on `rl.select` (its own starts), which ranks the
+    /// phase's best policy; `None` outside the RL phase or with `rl.select.trials = 0`.
+    pub selection: Option<sim::EvalReport>,
 }
 
 /// Evaluates the policy the learner serves now (off the async runtime).
@@ -65,13 +68,18 @@ pub async fn evaluate(
             (ActorInput::Teacher, cfg.teacher.eval)
         };
         let track = sim::Track::builtin(&env.track).map_err(|e| learner::LearnerError::Sim(e.to_string()))?;
+        let selection = if phase == Phase::Rl && student && cfg.rl.select.trials > 0 {
+            Some(learner::evaluate_policy(&policy, input.clone(), &env, track.clone(), &cfg.rl.select)?)
+        } else {
+            None
+        };
         let (report, flights) =
             learner::evaluate_policy_recorded(&policy, input, &env, track, &protocol, flights)?;
-        Ok((report, flights, weights))
+        Ok((report, flights, weights, selection))
     })
     .await
     .map_err(|e| CoordinatorError::LearnerRpc(format!("evaluation task: {e}")))??;
-    let (report, flights, weights) = evaluated;
+    let (report, flights, weights, selection) = evaluated;
     let evaluation = Evaluation {
         phase: phase.into(),
         policy_version: version,
@@ -83,7 +91,7 @@ pub async fn evaluate(
         mean_return: report.mean_return,
         unix_time_ms: crate::run::unix_ms(),
     };
-    Ok(Evaluated { evaluation, flights, weights })
+    Ok(Evaluated { evaluation, flights, weights, selection })
 }
 
 pub fn eval_json(e: &Evaluation) -> serde_json::Value {

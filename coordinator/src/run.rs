@@ -252,17 +252,22 @@ pub fn best_rl_dir(run_dir: &Path) -> PathBuf {
 impl Driver<'_> {
     async fn eval_now(&mut self, c: &mut Clients, at: u64) -> Result<Evaluation, CoordinatorError> {
         let t0 = now_ns();
-        let Evaluated { evaluation: e, flights, weights } =
+        let Evaluated { evaluation: e, flights, weights, selection } =
             evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
         self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
         if e.phase() == Phase::Rl {
-            // Before `self.save()`, like the in-process pipeline's: a restart reads the pair back.
-            let candidate = BestSoFar {
-                iteration: e.policy_version,
-                env_steps: e.at_samples,
-                success_rate: e.success_rate,
-                mean_return: e.mean_return,
-            };
+            // Ranked on `rl.select` where it runs (as the in-process pipeline does), and written
+            // before `self.save()`: a restart reads the pair back.
+            let (success_rate, mean_return) = selection
+                .as_ref()
+                .map_or((e.success_rate, e.mean_return), |r| (r.success_rate, r.mean_return));
+            if let Some(r) = &selection {
+                let msg = json!({"phase": "rl", "policy_version": e.policy_version, "at_samples": e.at_samples,
+                                 "episodes": r.trials, "success_rate": r.success_rate, "mean_return": r.mean_return});
+                self.log.write("/eval/select", EVAL_SCHEMA, &msg)?;
+            }
+            let candidate =
+                BestSoFar { iteration: e.policy_version, env_steps: e.at_samples, success_rate, mean_return };
             BestSoFar::offer_bytes(&mut self.best, candidate, &weights, &best_rl_dir(self.run_dir))?;
         }
         if !flights.is_empty() {

@@ -55,6 +55,7 @@ fn tiny(method: Method) -> PipelineConfig {
     c.rl.ppo.minibatches = 2;
     c.rl.adaptive.interval = 2;
     c.rl.eval = small_eval;
+    c.rl.select = EvalConfig { trials: 2, max_steps: 60, ..c.rl.select };
     c.rl.eval_every = 2;
     c.rl.checkpoint_every = 2;
     c.eval = EvalConfig { trials: 4, max_steps: 80, ..EvalConfig::default() };
@@ -113,15 +114,19 @@ fn every_method_writes_a_complete_run_directory() {
             let rl: Vec<&MetricsLine> = lines.iter().filter(|l| l.phase == "rl").collect();
             assert!(rl.iter().any(|l| l.get("losses/value_loss").is_some()), "{method:?}");
             assert!(rl.iter().any(|l| l.get("charts/lr_actor").is_some()), "{method:?}");
-            // The kept policy is the phase's highest evaluation (the earliest of equals), named by
+            // The kept policy is the phase's highest selection (the earliest of equals), named by
             // the updates behind it: Ours' line k + 1 carries the α evaluation made before update
             // k + 1, the other methods evaluate after the update of their line.
             let updates_done = |l: &MetricsLine| match method {
                 Method::Ours => l.iteration.saturating_sub(1),
                 _ => l.iteration,
             };
+            // Ranked on `rl.select`, run beside every `rl.eval` evaluation on other starts.
+            assert_ne!(tiny(method).rl.select.seed, EvalConfig::default().seed);
             let evals: Vec<(u64, f64)> =
-                rl.iter().filter_map(|l| Some((updates_done(l), l.get("eval/mean_return")?))).collect();
+                rl.iter().filter_map(|l| Some((updates_done(l), l.get("select/mean_return")?))).collect();
+            let n_eval = rl.iter().filter(|l| l.get("eval/mean_return").is_some()).count();
+            assert_eq!(evals.len(), n_eval, "{method:?}: a selection for every evaluation");
             let top = evals.iter().fold(evals[0], |b, e| if e.1 > b.1 { *e } else { b });
             let best: learner::best::BestSoFar =
                 serde_json::from_slice(&std::fs::read(dir.join("rl/best.json")).unwrap()).unwrap();

@@ -205,6 +205,7 @@ pub fn tiny_pipeline_config() -> PipelineConfig {
     (c.rl.total_steps, c.rl.num_envs, c.rl.rollout_steps) = (8 * 16 * 4, 8, 16);
     (c.rl.ppo.epochs, c.rl.ppo.minibatches, c.rl.adaptive.interval, c.rl.checkpoint_every) = (1, 2, 2, 2);
     c.rl.eval = small;
+    c.rl.select = EvalConfig { seed: c.rl.select.seed, ..small };
     c.eval = EvalConfig { trials: 3, max_steps: 60, ..EvalConfig::default() };
     c
 }

@@ -56,6 +56,14 @@ pub struct FinetuneConfig {
     pub pirlnav: PirlnavConfig,
     /// Evaluation protocol for r_init / r_rollout and for curves.
     pub eval: EvalConfig,
+    /// The protocol that ranks the phase's evaluated policies for `best_policy.bin`, run after
+    /// each `eval` on its own starts (`seed`): picking the best of ≈ 60 evaluations on `eval`'s
+    /// 32 trials, which are also the first 32 of the final table's, chose a policy that was lucky
+    /// on those starts (seed 2 of the paper preset: 104.8 there, below its init on five
+    /// disjoint seeds). `trials = 0` ranks by `eval` itself. A partial `[select]` table overlays
+    /// this default, so it keeps its own seed.
+    #[serde(deserialize_with = "finetune_select")]
+    pub select: EvalConfig,
     /// Iterations between curve evaluations of the non-adaptive methods (0: none).
     pub eval_every: usize,
     /// Iterations per checkpoint. The environments restart at every checkpoint (fresh episodes
@@ -64,8 +72,16 @@ pub struct FinetuneConfig {
     pub checkpoint_every: usize,
 }
 
+/// The starts of the best-policy selection: not those of `EvalConfig::default()` (the final
+/// table's, seed 1 000 003) nor of `bootfly eval --seed` 7, 11–14 used in docs/results.md.
+pub const SELECT_SEED: u64 = 2_000_003;
+
 fn finetune_ppo<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PpoConfig, D::Error> {
     crate::overlay::overlay(d, FinetuneConfig::default().ppo)
+}
+
+fn finetune_select<'de, D: serde::Deserializer<'de>>(d: D) -> Result<EvalConfig, D::Error> {
+    crate::overlay::overlay(d, FinetuneConfig::default().select)
 }
 
 impl Default for FinetuneConfig {
@@ -81,6 +97,7 @@ impl Default for FinetuneConfig {
             pirlnav: PirlnavConfig::default(),
             // 32 trials: α from 16 was noisy enough to trigger the rate rule by luck.
             eval: EvalConfig { trials: 32, max_steps: 1500, ..EvalConfig::default() },
+            select: EvalConfig { trials: 100, max_steps: 1500, seed: SELECT_SEED, ..EvalConfig::default() },
             eval_every: 10,
             checkpoint_every: 25,
         }
@@ -127,6 +144,17 @@ impl FinetuneConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A partial `[select]` table keeps the selection's own starts, not `EvalConfig`'s default
+    /// (the final table's).
+    #[test]
+    fn a_partial_select_table_keeps_its_seed() {
+        let cfg: FinetuneConfig = toml::from_str("[select]\ntrials = 8\n").unwrap();
+        assert_eq!(cfg.select.trials, 8);
+        assert_eq!(cfg.select.seed, SELECT_SEED);
+        assert_ne!(SELECT_SEED, EvalConfig::default().seed);
+        assert_eq!(cfg.select.max_steps, FinetuneConfig::default().select.max_steps);
+    }
 
     /// A partial `[ppo]` table overlays the fine-tuning defaults, not `PpoConfig::default()`'s.
     #[test]

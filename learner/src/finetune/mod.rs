@@ -12,6 +12,6 @@ pub mod pirlnav;
 pub mod run;
 
 pub use adaptive::{AdaptiveConfig, AdaptiveState, AlphaSource};
-pub use config::{FinetuneConfig, RlMethod};
+pub use config::{FinetuneConfig, RlMethod, SELECT_SEED};
 pub use pirlnav::{PirlnavConfig, PirlnavRates};
 pub use run::{RlOutcome, RlSetup, rewind_metrics, run_finetune};

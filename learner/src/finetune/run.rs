@@ -7,7 +7,8 @@
 //! and PPO updates. Environments restart at every checkpoint boundary from a seed derived from
 //! (seed, segment), so a resumed run continues exactly where it stopped. Under `dir`:
 //! `checkpoint/` (the PPO learner's files + `finetune.json`), `best_policy.bin` + `best.json`
-//! (the best-evaluated policy of the phase, its starting policy included, see [`BestSoFar`]) and,
+//! (the best-evaluated policy of the phase on `rl.select`, its starting policy included, see
+//! [`BestSoFar`]) and,
 //! at the end, `policy.bin`.
 
 use std::fs;
@@ -17,7 +18,7 @@ use std::time::Instant;
 use policy::burn::tensor::Device;
 use policy::{ActorConfig, Critic, CriticConfig, Policy};
 use serde::{Deserialize, Serialize};
-use sim::{EnvConfig, EvalReport, Rng, TEACHER_OBS_DIM, Track, VecEnv};
+use sim::{EnvConfig, EvalConfig, EvalReport, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 
 use crate::best::BestSoFar;
 use crate::checkpoint::write_dir_atomic;
@@ -148,25 +149,34 @@ fn source_for_segment(
     Ok(src)
 }
 
-fn evaluate(s: &RlSetup<'_>, policy: &Policy) -> Result<EvalReport, LearnerError> {
+fn evaluate(s: &RlSetup<'_>, policy: &Policy, protocol: &EvalConfig) -> Result<EvalReport, LearnerError> {
     let mut r =
-        evaluate_policy(policy, ActorInput::Student(s.obs.clone()), s.env, s.track.clone(), &s.cfg.eval)?;
+        evaluate_policy(policy, ActorInput::Student(s.obs.clone()), s.env, s.track.clone(), protocol)?;
     r.episodes.clear();
     Ok(r)
 }
 
-/// Evaluates the learner's current policy and offers it as the phase's best so far (written to
-/// `best_policy.bin` when it beats the last one).
+/// Evaluates the learner's current policy on `rl.eval` (returned, and logged into `line`) and
+/// offers it as the phase's best so far, ranked on `rl.select` (logged as `select/…`) when that
+/// has trials; `best_policy.bin` is written when it beats the last one.
 fn evaluate_and_offer(
     s: &RlSetup<'_>,
     learner: &PpoLearner,
     best: &mut Option<BestSoFar>,
-    iteration: u64,
-    env_steps: u64,
+    (iteration, env_steps): (u64, u64),
+    line: &mut MetricsLine,
 ) -> Result<EvalReport, LearnerError> {
     let policy = learner.policy()?;
-    let r = evaluate(s, &policy)?;
-    BestSoFar::offer(best, BestSoFar::of(iteration, env_steps, &r), &policy, s.dir)?;
+    let r = evaluate(s, &policy, &s.cfg.eval)?;
+    eval_metrics(line, &r);
+    let candidate = if s.cfg.select.trials > 0 {
+        let sel = evaluate(s, &policy, &s.cfg.select)?;
+        line.set("select/mean_return", sel.mean_return).set("select/success_rate", sel.success_rate);
+        BestSoFar::of(iteration, env_steps, &sel)
+    } else {
+        BestSoFar::of(iteration, env_steps, &r)
+    };
+    BestSoFar::offer(best, candidate, &policy, s.dir)?;
     Ok(r)
 }
 
@@ -251,14 +261,13 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
     // warm-up's training return, measured below; the evaluation is still logged as a baseline).
     let alpha_source = cfg.adaptive.alpha_source;
     if s.method == RlMethod::Ours && st.iteration == 0 && st.adaptive.is_none() {
-        let r = evaluate_and_offer(s, &learner, &mut st.best, 0, 0)?;
         let mut line = MetricsLine::new(PHASE, 0, 0);
+        let r = evaluate_and_offer(s, &learner, &mut st.best, (0, 0), &mut line)?;
         if alpha_source == AlphaSource::Eval {
             let state = AdaptiveState::new(&cfg.adaptive, r.mean_return);
             line.set("charts/r_init", state.r_init).set("charts/alpha", 1.0);
             st.adaptive = Some(state);
         }
-        eval_metrics(&mut line, &r);
         metrics.write(&line)?;
         last_eval = Some(r);
     }
@@ -300,7 +309,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
             RlMethod::Ours => {
                 let a = &cfg.adaptive;
                 if a.evaluates_at(k) {
-                    let ev = evaluate_and_offer(s, &learner, &mut st.best, k, st.env_steps)?;
+                    let ev = evaluate_and_offer(s, &learner, &mut st.best, (k, st.env_steps), &mut line)?;
                     let r = match alpha_source {
                         AlphaSource::Eval => Some(ev.mean_return),
                         AlphaSource::Rollout => {
@@ -316,7 +325,6 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
                         (Some(r), None) => st.adaptive = Some(AdaptiveState::new(a, r)),
                         (None, _) => {}
                     }
-                    eval_metrics(&mut line, &ev);
                     last_eval = Some(ev);
                 }
                 if let Some(state) = &st.adaptive {
@@ -347,8 +355,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
             && cfg.eval_every > 0
             && st.iteration.is_multiple_of(cfg.eval_every as u64)
         {
-            let r = evaluate_and_offer(s, &learner, &mut st.best, st.iteration, st.env_steps)?;
-            eval_metrics(&mut line, &r);
+            let r = evaluate_and_offer(s, &learner, &mut st.best, (st.iteration, st.env_steps), &mut line)?;
             last_eval = Some(r);
         }
         line.global_step = st.env_steps;

@@ -185,6 +185,7 @@ impl PipelineConfig {
         cfg.rl.ppo = PpoConfig { epochs: 3, minibatches: 4, ..PpoConfig::default() };
         cfg.rl.adaptive.interval = 5;
         cfg.rl.eval = EvalConfig { trials: 8, max_steps: 600, ..EvalConfig::default() };
+        cfg.rl.select = EvalConfig { trials: 16, max_steps: 600, ..cfg.rl.select };
         cfg.rl.eval_every = 5;
         cfg.rl.checkpoint_every = 10;
         cfg.eval = EvalConfig { trials: 20, max_steps: 1500, ..EvalConfig::default() };

@@ -457,8 +457,9 @@ pub fn run_pipeline(
     }
     let r = evaluate_policy(&final_student, student_input.clone(), &student_env, track.clone(), &cfg.eval)?;
     rows.push(EvalRow::new(cfg.method.name(), &r));
-    // The phase's best-evaluated policy, on the same protocol. It was picked on `rl.eval`'s
-    // trials, which with the default seeds are the first of these, so read it as an upper bound.
+    // The phase's best-evaluated policy, on the same protocol. It was picked on `rl.select`'s
+    // starts, not these (with `rl.select.trials = 0` on `rl.eval`'s, which with the default
+    // seeds are the first of these, and then the row is an upper bound).
     if let (Some(_), Some(best)) = (cfg.method.rl(), best::read(&rl_dir)) {
         let policy = Policy::from_bytes(&read(&rl_dir.join("best_policy.bin"))?, &opts.device)?;
         let r = evaluate_policy(&policy, student_input, &student_env, track.clone(), &cfg.eval)?;
