@@ -56,6 +56,10 @@ pub struct TeacherConfig {
     /// margin a student's imprecise state estimate needs (see `sim::ObsNoise`). Replaces
     /// `env.obs_noise`.
     pub obs_noise: ObsNoise,
+    /// Whether the teacher's network sees the last action in its state (DESIGN §5). `false`
+    /// blinds it to those four inputs, as in the paper's teacher state: its labels are then a
+    /// function of the physical state alone, which is what a corner student can infer.
+    pub sees_last_action: bool,
 }
 
 impl Default for TeacherConfig {
@@ -78,6 +82,7 @@ impl Default for TeacherConfig {
             eval: EvalConfig::default(),
             action_noise: ActionNoise::default(),
             obs_noise: ObsNoise::default(),
+            sees_last_action: true,
         }
     }
 }
@@ -114,6 +119,15 @@ impl TeacherConfig {
 
     pub fn batch_size(&self) -> usize {
         self.num_envs * self.rollout_steps
+    }
+
+    /// The actor a new run trains: `actor`, blind to the last action unless `sees_last_action`.
+    pub fn actor_config(&self) -> ActorConfig {
+        let mut actor = self.actor.clone();
+        if !self.sees_last_action {
+            actor.blind_inputs.extend(sim::observation::teacher_layout::LAST_ACTION);
+        }
+        actor
     }
 }
 
@@ -232,7 +246,7 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
         None => (
             PpoLearner::new(
                 cfg.ppo.clone(),
-                cfg.actor.clone(),
+                cfg.actor_config(),
                 cfg.critic.clone(),
                 cfg.num_envs,
                 cfg.seed,

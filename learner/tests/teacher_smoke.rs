@@ -214,3 +214,25 @@ fn periodic_evaluation_keeps_the_best_policy_so_far() {
     assert_eq!(out.best, Some(newer));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `sees_last_action = false` trains a teacher blind to the four last-action inputs: the saved
+/// policy carries the blind list and its actions do not depend on those inputs.
+#[test]
+fn a_teacher_blind_to_its_last_action() {
+    let cfg = TeacherConfig { sees_last_action: false, ..tiny() };
+    let out =
+        train(&cfg, TrainOptions { out_dir: None, resume: None, device: Device::flex(), on_iteration: None })
+            .unwrap();
+    let p = out.learner.policy().unwrap();
+    assert_eq!(p.config().blind_inputs, vec![30, 31, 32, 33]);
+    let mut venv = VecEnv::new(&cfg.env, 4, 5).unwrap();
+    venv.step(&[0.3f32; 16]);
+    let obs = venv.teacher_obs().to_vec();
+    let mut other = obs.clone();
+    other.chunks_exact_mut(34).for_each(|r| r[30..34].fill(-0.5));
+    let (mut a, mut b) = (vec![0.0; 16], vec![0.0; 16]);
+    p.mean_actions(&obs, 4, &mut a).unwrap();
+    p.mean_actions(&other, 4, &mut b).unwrap();
+    assert_eq!(a, b);
+    assert!(TeacherConfig::default().actor_config().blind_inputs.is_empty(), "the default sees it");
+}

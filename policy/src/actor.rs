@@ -10,6 +10,7 @@ use crate::deterministic::DeterministicAction;
 use crate::error::PolicyError;
 use crate::init;
 use crate::net::{Net, NetConfig};
+use crate::normalizer::RunningNorm;
 
 /// Everything needed to rebuild an actor's architecture.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -27,6 +28,12 @@ pub struct ActorConfig {
     /// before it existed read as `mean`).
     #[serde(default)]
     pub deterministic: DeterministicAction,
+    /// Input features the network never sees: their (normalised) value is 0 before the network,
+    /// in training and in inference alike. A teacher trained without its last action (the
+    /// paper's teacher state has none) gives labels a corner student, which cannot observe that
+    /// action, can imitate. Empty in files written before it existed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub blind_inputs: Vec<usize>,
 }
 
 impl ActorConfig {
@@ -39,6 +46,7 @@ impl ActorConfig {
             init_log_std: 0.0,
             normalize_obs: true,
             deterministic: DeterministicAction::ExecutedMean,
+            blind_inputs: Vec::new(),
         }
     }
 
@@ -50,6 +58,7 @@ impl ActorConfig {
             init_log_std: 0.0,
             normalize_obs: true,
             deterministic: DeterministicAction::Mean,
+            blind_inputs: Vec::new(),
         }
     }
 
@@ -57,7 +66,35 @@ impl ActorConfig {
         self.net.input_dim()
     }
 
+    /// The network's input for `raw` rows of `obs_dim` features, into `out`: normalised by `norm`
+    /// when configured, blind features set to 0.
+    pub fn network_input_into(
+        &self,
+        norm: &RunningNorm,
+        raw: &[f32],
+        out: &mut Vec<f32>,
+    ) -> Result<(), PolicyError> {
+        out.resize(raw.len(), 0.0);
+        if self.normalize_obs {
+            norm.normalize_into(raw, out)?;
+        } else {
+            out.copy_from_slice(raw);
+        }
+        if !self.blind_inputs.is_empty() {
+            for row in out.chunks_exact_mut(self.obs_dim()) {
+                self.blind_inputs.iter().for_each(|&i| row[i] = 0.0);
+            }
+        }
+        Ok(())
+    }
+
     pub fn validate(&self) -> Result<(), PolicyError> {
+        if let Some(&i) = self.blind_inputs.iter().find(|&&i| i >= self.obs_dim()) {
+            return Err(PolicyError::Config {
+                key: "actor.blind_inputs",
+                reason: format!("index {i} is outside the {}-feature input", self.obs_dim()),
+            });
+        }
         if self.action_dim == 0 {
             return Err(PolicyError::Config { key: "actor.action_dim", reason: "must be ≥ 1".into() });
         }

@@ -77,11 +77,12 @@ impl Policy {
         self.config.action_dim
     }
 
-    /// Raw observations → the network's input tensor (normalised when configured).
+    /// Raw observations → the network's input tensor (normalised when configured, blind inputs 0).
     pub fn input_tensor(&self, obs: &[f32], n: usize) -> Result<Tensor<2>, PolicyError> {
         let d = self.obs_dim();
         PolicyError::check_len("obs", n * d, obs.len())?;
-        let x = if self.config.normalize_obs { self.obs_norm.normalize(obs)? } else { obs.to_vec() };
+        let mut x = Vec::new();
+        self.config.network_input_into(&self.obs_norm, obs, &mut x)?;
         Ok(Tensor::from_data(TensorData::new(x, [n, d]), &self.device))
     }
 

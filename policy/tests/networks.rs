@@ -234,6 +234,35 @@ fn the_deterministic_action_is_the_configs() {
     assert_eq!(old.deterministic, DeterministicAction::Mean);
 }
 
+/// Blind inputs never reach the network: changing them changes no action, changing a seen input
+/// does; the list travels with the policy bytes, files without it read as "none", and an index
+/// outside the input is refused.
+#[test]
+fn blind_inputs_do_not_reach_the_network() {
+    let d = dev();
+    let cfg = ActorConfig { blind_inputs: vec![30, 31, 32, 33], ..ActorConfig::teacher(34) };
+    let p = Policy::from_bytes(&Policy::new(&cfg, 3, &d).unwrap().to_bytes().unwrap(), &d).unwrap();
+    assert_eq!(p.config().blind_inputs, vec![30, 31, 32, 33]);
+    let obs = data(3 * 34, 5);
+    let mut other = obs.clone();
+    for row in other.chunks_exact_mut(34) {
+        row[30..34].copy_from_slice(&[0.9, -0.7, 0.4, -0.2]);
+    }
+    let (mut a, mut b) = (vec![0.0; 12], vec![0.0; 12]);
+    p.mean_actions(&obs, 3, &mut a).unwrap();
+    p.mean_actions(&other, 3, &mut b).unwrap();
+    assert_eq!(a, b);
+    other[0] += 1.0;
+    p.mean_actions(&other, 3, &mut b).unwrap();
+    assert_ne!(a[..4], b[..4], "a seen input moves the action");
+    let mut old = serde_json::to_value(ActorConfig::teacher(34)).unwrap();
+    assert!(old.get("blind_inputs").is_none(), "an empty list is not written");
+    old.as_object_mut().unwrap().remove("blind_inputs");
+    assert!(serde_json::from_value::<ActorConfig>(old).unwrap().blind_inputs.is_empty());
+    let bad = ActorConfig { blind_inputs: vec![34], ..ActorConfig::teacher(34) };
+    assert!(bad.validate().unwrap_err().to_string().contains("actor.blind_inputs"));
+}
+
 /// A 2×64 MLP must fit a smooth 3-D → 2-D function closely within a few hundred Adam steps:
 /// fails if gradients, parameter registration or the optimiser step are not wired.
 #[test]

@@ -196,13 +196,8 @@ impl StudentTrainer {
                 labels.len()
             )));
         }
-        let x: &[f32] = if self.cfg.normalize_obs {
-            self.scratch.resize(windows.len(), 0.0);
-            self.norm.normalize_into(windows, &mut self.scratch)?;
-            &self.scratch
-        } else {
-            windows
-        };
+        self.cfg.network_input_into(&self.norm, windows, &mut self.scratch)?;
+        let x: &[f32] = &self.scratch;
         let (model, device, weight, kind) = (&self.model, &self.device, self.aux_weight, self.loss);
         let sharded = self.threads > 1 && rows > 1;
         let (mut grads, [action, aux]) = sharded_grads(model, rows, self.threads, |r| {

@@ -346,11 +346,8 @@ impl PpoLearner {
         let da = self.actor_cfg.obs_dim();
         let dc = self.critic_cfg.obs_dim();
         let na = self.actor_cfg.action_dim;
-        let a_obs = if self.actor_cfg.normalize_obs {
-            self.actor_norm.normalize(&batch.actor_obs)?
-        } else {
-            batch.actor_obs.clone()
-        };
+        let mut a_obs = Vec::new();
+        self.actor_cfg.network_input_into(&self.actor_norm, &batch.actor_obs, &mut a_obs)?;
         let c_obs = self.normalized_critic(&batch.critic_obs)?;
         let hyper = self.hyper.clone();
         let spec = ShardSpec {
