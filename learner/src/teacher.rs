@@ -58,7 +58,7 @@ pub struct TeacherConfig {
     pub obs_noise: ObsNoise,
     /// Whether the teacher's network sees the last action in its state (DESIGN §5). `false`
     /// blinds it to those four inputs, as in the paper's teacher state: its labels are then a
-    /// function of the physical state alone, which is what a corner student can infer.
+    /// function of the physical state alone (and, measured once, jerkier: docs/results.md).
     pub sees_last_action: bool,
 }
 

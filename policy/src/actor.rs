@@ -29,9 +29,9 @@ pub struct ActorConfig {
     #[serde(default)]
     pub deterministic: DeterministicAction,
     /// Input features the network never sees: their (normalised) value is 0 before the network,
-    /// in training and in inference alike. A teacher trained without its last action (the
-    /// paper's teacher state has none) gives labels a corner student, which cannot observe that
-    /// action, can imitate. Empty in files written before it existed.
+    /// in training and in inference alike. Used for a teacher without its last action (the
+    /// paper's teacher state has none), an input a corner student cannot observe. Empty in files
+    /// written before it existed.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub blind_inputs: Vec<usize>,
 }
