@@ -201,3 +201,72 @@ pub fn crash_cause_columns(report: &EvalReport) -> Vec<(&'static str, usize)> {
         .map(|c| (c.name(), report.crash_causes.get(c.name()).copied().unwrap_or(0)))
         .collect()
 }
+
+/// One gate's record over an evaluation: how often it was the target and how many trials crashed
+/// (or missed it) while it was. Every episode starts targeting gate 0, so the gate an episode ended
+/// on is `gates_passed mod n_gates`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GateRecord {
+    pub attempts: u32,
+    pub crashes: u32,
+}
+
+/// Where on the track the trials ended in a crash: one [`GateRecord`] per gate of a track with
+/// `n_gates` gates (a gate is attempted by every trial that passed it, and by a trial that crashed
+/// while it was next; a trial still flying at the time limit is not counted as attempting its
+/// next gate).
+pub fn gate_records(report: &EvalReport, n_gates: usize) -> Vec<GateRecord> {
+    let mut records = vec![GateRecord::default(); n_gates];
+    if n_gates == 0 {
+        return records;
+    }
+    for e in &report.episodes {
+        let crashed = matches!(e.outcome, Outcome::Crashed(_));
+        for k in 0..e.gates_passed as usize + usize::from(crashed) {
+            records[k % n_gates].attempts += 1;
+        }
+        if crashed {
+            records[e.gates_passed as usize % n_gates].crashes += 1;
+        }
+    }
+    records
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(gates_passed: u32, outcome: Outcome) -> EpisodeStats {
+        EpisodeStats {
+            env_index: 0,
+            episode_return: 0.0,
+            length: 1,
+            gates_passed,
+            laps: 0,
+            outcome,
+            first_lap_time: None,
+            later_lap_time_sum: 0.0,
+            later_laps: 0,
+            gate_error_sum: 0.0,
+            gate_errors: 0,
+            reward_terms: [0.0; 6],
+        }
+    }
+
+    #[test]
+    fn gate_records_put_each_crash_on_the_gate_it_was_flying_to() {
+        let report = EvalReport::from_episodes(vec![
+            // crashed before the first gate
+            episode(0, Outcome::Crashed(CrashCause::Ground)),
+            // passed 0, 1, 2, then crashed on its way to gate 0 of the second lap
+            episode(3, Outcome::Crashed(CrashCause::GateRim)),
+            // passed 0 and 1, then ran out of time: gate 2 was not attempted
+            episode(2, Outcome::TimeLimit),
+        ]);
+        let r = gate_records(&report, 3);
+        assert_eq!(r[0], GateRecord { attempts: 4, crashes: 2 });
+        assert_eq!(r[1], GateRecord { attempts: 2, crashes: 0 });
+        assert_eq!(r[2], GateRecord { attempts: 1, crashes: 0 });
+        assert!(gate_records(&report, 0).is_empty());
+    }
+}

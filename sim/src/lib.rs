@@ -34,8 +34,8 @@ pub use controller::Command;
 pub use dynamics::QuadState;
 pub use env::{CrashCause, Disturbances, Env, EnvConfig, EnvShared, EpisodeStats, Outcome, StepResult};
 pub use eval::{
-    BatchPolicy, EvalConfig, EvalReport, Flight, crash_cause_columns, eval_env_config, evaluate,
-    evaluate_recorded,
+    BatchPolicy, EvalConfig, EvalReport, Flight, GateRecord, crash_cause_columns, eval_env_config, evaluate,
+    evaluate_recorded, gate_records,
 };
 pub use obs_noise::ObsNoise;
 pub use observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};

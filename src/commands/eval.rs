@@ -92,6 +92,14 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     for (cause, n) in sim::crash_cause_columns(&report) {
         println!("{:<12}{:>10}", format!("crash:{cause}"), n);
     }
+    // Where the trials crashed: per gate, crashes over attempts (the gates a student cannot see
+    // are where it fails; docs/results.md).
+    let per_gate: Vec<String> = sim::gate_records(&report, track.gates.len())
+        .iter()
+        .enumerate()
+        .map(|(g, r)| format!("{g}:{}/{}", r.crashes, r.attempts))
+        .collect();
+    println!("crashes by gate (crashes/attempts) {}", per_gate.join(" "));
     println!("wall        {:.2} s", start.elapsed().as_secs_f64());
     if let Some(p) = &a.json {
         std::fs::write(p, serde_json::to_string_pretty(&report)?)?;
