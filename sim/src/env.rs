@@ -565,7 +565,8 @@ impl Env {
     }
 }
 
-fn empty_stats(env_index: usize) -> EpisodeStats {
+/// An episode's statistics before its first step.
+pub(crate) fn empty_stats(env_index: usize) -> EpisodeStats {
     EpisodeStats {
         env_index,
         episode_return: 0.0,

@@ -237,20 +237,7 @@ mod tests {
     use super::*;
 
     fn episode(gates_passed: u32, outcome: Outcome) -> EpisodeStats {
-        EpisodeStats {
-            env_index: 0,
-            episode_return: 0.0,
-            length: 1,
-            gates_passed,
-            laps: 0,
-            outcome,
-            first_lap_time: None,
-            later_lap_time_sum: 0.0,
-            later_laps: 0,
-            gate_error_sum: 0.0,
-            gate_errors: 0,
-            reward_terms: [0.0; 6],
-        }
+        EpisodeStats { gates_passed, outcome, ..crate::env::empty_stats(0) }
     }
 
     #[test]
