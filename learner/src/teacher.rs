@@ -9,13 +9,13 @@
 
 use std::fs;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use policy::burn::tensor::Device;
-use policy::{ActorConfig, CriticConfig, Policy};
+use policy::{ActorConfig, Critic, CriticConfig, Policy};
 use serde::{Deserialize, Serialize};
-use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, ObsNoise, TEACHER_OBS_DIM, Track, VecEnv};
+use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, ObsNoise, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 
 use crate::best::BestSoFar;
 use crate::checkpoint::write_dir_atomic;
@@ -60,6 +60,14 @@ pub struct TeacherConfig {
     /// blinds it to those four inputs, as in the paper's teacher state: its labels are then a
     /// function of the physical state alone (and, measured once, jerkier: docs/results.md).
     pub sees_last_action: bool,
+    /// Start from this teacher policy's actor, log-std and observation normaliser instead of a
+    /// fresh actor (the critic is new): fine-tuning a racing teacher under another reward or
+    /// noise. `actor` and `sees_last_action` are then the policy's. A resumed run ignores it
+    /// (its checkpoint holds the actor).
+    pub init_policy: Option<PathBuf>,
+    /// Iterations at the start of a run that train only the critic (the actor frozen), so that a
+    /// fresh critic learns an `init_policy`'s values before its advantages move the actor.
+    pub critic_warmup: u64,
 }
 
 impl Default for TeacherConfig {
@@ -83,6 +91,8 @@ impl Default for TeacherConfig {
             action_noise: ActionNoise::default(),
             obs_noise: ObsNoise::default(),
             sees_last_action: true,
+            init_policy: None,
+            critic_warmup: 0,
         }
     }
 }
@@ -220,6 +230,46 @@ fn strip_evaluation_episodes(mut r: EvalReport) -> EvalReport {
     r
 }
 
+/// The learner of a new run: a fresh actor, or `init_policy`'s; the critic is always new.
+fn new_learner(cfg: &TeacherConfig, device: &Device) -> Result<PpoLearner, LearnerError> {
+    let Some(path) = &cfg.init_policy else {
+        return PpoLearner::new(
+            cfg.ppo.clone(),
+            cfg.actor_config(),
+            cfg.critic.clone(),
+            cfg.num_envs,
+            cfg.seed,
+            device,
+        );
+    };
+    let bytes = fs::read(path).map_err(|e| LearnerError::io(path, e))?;
+    let init = Policy::from_bytes(&bytes, device)?;
+    if init.config().obs_dim() != TEACHER_OBS_DIM {
+        return Err(LearnerError::Config {
+            key: "init_policy",
+            reason: format!(
+                "{} takes {}-d observations, a teacher the {TEACHER_OBS_DIM}-d privileged state",
+                path.display(),
+                init.config().obs_dim()
+            ),
+        });
+    }
+    let critic = Critic::new(&cfg.critic, &mut Rng::derive(cfg.seed, 0x7eac_0001), device)?;
+    let mut learner = PpoLearner::from_parts(
+        cfg.ppo.clone(),
+        init.config().clone(),
+        cfg.critic.clone(),
+        init.actor().clone(),
+        critic,
+        init.obs_norm().clone(),
+        cfg.num_envs,
+        cfg.seed,
+        device,
+    )?;
+    learner.set_deterministic(cfg.actor.deterministic);
+    Ok(learner)
+}
+
 /// Train a teacher on `cfg.env.track` until `cfg.total_steps` env steps.
 pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherOutcome, LearnerError> {
     cfg.validate()?;
@@ -243,17 +293,7 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
             state.best = BestSoFar::reconcile(state.best.take(), opts.out_dir);
             (learner, state)
         }
-        None => (
-            PpoLearner::new(
-                cfg.ppo.clone(),
-                cfg.actor_config(),
-                cfg.critic.clone(),
-                cfg.num_envs,
-                cfg.seed,
-                &opts.device,
-            )?,
-            TrainState::default(),
-        ),
+        None => (new_learner(cfg, &opts.device)?, TrainState::default()),
     };
     // A resumed run's envs restart from fresh episodes: episode state is not checkpointed (the
     // seed is shifted so it does not replay the first run's starts).
@@ -326,6 +366,7 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
             learner.hyper.lr_actor = cfg.ppo.lr_actor * frac;
             learner.hyper.lr_critic = cfg.ppo.lr_critic * frac;
         }
+        learner.hyper.train_actor = state.iteration >= cfg.critic_warmup;
         source.set_policy(&learner.policy()?, learner.version())?;
         source.next_rollout(&mut batch)?;
         let t1 = Instant::now();

@@ -236,3 +236,48 @@ fn a_teacher_blind_to_its_last_action() {
     assert_eq!(a, b);
     assert!(TeacherConfig::default().actor_config().blind_inputs.is_empty(), "the default sees it");
 }
+
+/// `init_policy` starts a new run from a teacher's actor and normaliser with a fresh critic;
+/// during `critic_warmup` iterations the actor's weights do not move, after it they do. A policy
+/// of the wrong input size is refused by key.
+#[test]
+fn a_teacher_fine_tuned_from_a_policy_warms_its_critic_up_first() {
+    let dir = tmp("teacher-init");
+    std::fs::create_dir_all(&dir).unwrap();
+    let opts = || TrainOptions { out_dir: None, resume: None, device: Device::flex(), on_iteration: None };
+    let first = train(&tiny(), opts()).unwrap();
+    let init_path = dir.join("init.bin");
+    std::fs::write(&init_path, first.policy.to_bytes().unwrap()).unwrap();
+    let init = first.policy;
+
+    let mut venv = VecEnv::new(&tiny().env, 4, 9).unwrap();
+    venv.step(&[0.2f32; 16]);
+    let obs = venv.teacher_obs().to_vec();
+    // The actor's weights alone, read through the init's normaliser (which both runs update).
+    let actions_of = |p: &policy::Policy| {
+        let same_norm =
+            policy::Policy::from_parts(p.config().clone(), p.actor().clone(), init.obs_norm().clone())
+                .unwrap();
+        let mut a = vec![0.0; 16];
+        same_norm.mean_actions(&obs, 4, &mut a).unwrap();
+        a
+    };
+    let frozen_cfg =
+        TeacherConfig { init_policy: Some(init_path.clone()), critic_warmup: 10, seed: 5, ..tiny() };
+    let frozen = train(&frozen_cfg, opts()).unwrap();
+    assert_eq!(frozen.iterations, 3);
+    assert_eq!(actions_of(&frozen.policy), actions_of(&init), "the actor trained during the warm-up");
+    assert!(frozen.learner.policy().unwrap().obs_norm().count() > init.obs_norm().count());
+
+    let moving = train(&TeacherConfig { critic_warmup: 1, ..frozen_cfg.clone() }, opts()).unwrap();
+    assert_ne!(actions_of(&moving.policy), actions_of(&init), "after the warm-up the actor trains");
+
+    let student = policy::Policy::new(&policy::ActorConfig::teacher(12), 1, &Device::flex()).unwrap();
+    let wrong = dir.join("student.bin");
+    std::fs::write(&wrong, student.to_bytes().unwrap()).unwrap();
+    let Err(err) = train(&TeacherConfig { init_policy: Some(wrong), ..frozen_cfg }, opts()) else {
+        panic!("a 12-input policy became a teacher's init");
+    };
+    assert!(err.to_string().contains("init_policy"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -30,6 +30,9 @@ pub struct TeacherArgs {
     /// continue from <out>/checkpoint
     #[arg(long)]
     pub resume: bool,
+    /// start from this teacher policy's actor (a new critic; see `critic_warmup` in the config)
+    #[arg(long)]
+    pub init_policy: Option<PathBuf>,
     /// print every this many iterations (0: only the end)
     #[arg(long, default_value_t = 10)]
     pub print_every: u64,
@@ -45,6 +48,9 @@ pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
     }
     cfg.total_steps = a.steps.unwrap_or(cfg.total_steps);
     cfg.seed = a.seed.unwrap_or(cfg.seed);
+    if let Some(p) = a.init_policy {
+        cfg.init_policy = Some(p);
+    }
     cfg.validate().map_err(config_error)?;
     let out = a.out.unwrap_or_else(|| PathBuf::from(format!("runs/teacher-{}", cfg.env.track)));
     let ckpt = out.join("checkpoint");
