@@ -419,7 +419,7 @@ impl PpoLearner {
         if !hyper.train_actor {
             // A frozen actor keeps the same parameter tensors update after update, and burn's
             // autodiff bookkeeping of what is derived from them grows with every iteration (the
-            // teacher's critic warm-up measured 0.35 s → 10 s per update in 34 iterations); new
+            // teacher's critic warm-up measured 0.3 s → 11 s per update in 34 iterations); new
             // leaves with the same ids, as an optimiser step makes, start it afresh.
             actor = actor.valid().to_device(&self.device).train();
         }
