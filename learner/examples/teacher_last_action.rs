@@ -12,10 +12,10 @@
 
 use std::collections::VecDeque;
 
-use policy::Policy;
-use policy::burn::tensor::Device;
 use sim::observation::teacher_layout::LAST_ACTION;
-use sim::{EnvConfig, EpisodeStats, TEACHER_OBS_DIM, Track, VecEnv};
+use sim::{EnvConfig, EpisodeStats, TEACHER_OBS_DIM, VecEnv};
+
+mod teacher_probe;
 
 /// What replaces the last action in the teacher's observation.
 #[derive(Clone, Copy, Debug)]
@@ -25,12 +25,7 @@ enum Replace {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let path = args.first().ok_or("policy path required")?;
-    let name = args.get(1).cloned().unwrap_or_else(|| "splits".into());
-    let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1500);
-    let teacher = Policy::from_bytes(&std::fs::read(path)?, &Device::flex())?;
-    let track = Track::builtin(&name)?;
+    let teacher_probe::ProbeArgs { teacher, track_name: name, track, steps } = teacher_probe::parse()?;
     let n = 32;
     for replace in [Replace::Zeros, Replace::Delayed(1), Replace::Delayed(3), Replace::Delayed(6)] {
         for fly_replaced in [false, true] {

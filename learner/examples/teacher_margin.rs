@@ -9,22 +9,17 @@
 //! cargo run --release -p learner --example teacher_margin -- policy.bin [track] [steps_per_env]
 //! ```
 
-use policy::Policy;
-use policy::burn::tensor::Device;
 use sim::vehicle::GRAVITY;
-use sim::{ActionNoise, EnvConfig, EpisodeStats, Rng, Track, VecEnv};
+use sim::{ActionNoise, EnvConfig, EpisodeStats, Rng, VecEnv};
+
+mod teacher_probe;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let path = args.first().ok_or("policy path required")?;
-    let name = args.get(1).cloned().unwrap_or_else(|| "splits".into());
-    let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1500);
-    let teacher = Policy::from_bytes(&std::fs::read(path)?, &Device::flex())?;
+    let teacher_probe::ProbeArgs { teacher, track_name: name, track, steps } = teacher_probe::parse()?;
     let std: Vec<f32> = teacher.log_std().iter().map(|l| l.exp()).collect();
     println!("action std {std:.3?}");
     let clean = EnvConfig { track: name.clone(), ..EnvConfig::default() };
     let ou = |std: f64, tau: f64| EnvConfig { action_noise: ActionNoise { std, tau }, ..clean.clone() };
-    let track = Track::builtin(&name)?;
     let n = 32;
     for (label, env, p, sigma) in [
         ("clean", clean.clone(), 0.0, 0.0),

@@ -8,17 +8,12 @@
 //! cargo run --release -p learner --example teacher_obs_margin -- policy.bin [track] [steps_per_env]
 //! ```
 
-use policy::Policy;
-use policy::burn::tensor::Device;
-use sim::{EnvConfig, EpisodeStats, ObsNoise, Track, VecEnv};
+use sim::{EnvConfig, EpisodeStats, ObsNoise, VecEnv};
+
+mod teacher_probe;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let path = args.first().ok_or("policy path required")?;
-    let name = args.get(1).cloned().unwrap_or_else(|| "splits".into());
-    let steps: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1500);
-    let teacher = Policy::from_bytes(&std::fs::read(path)?, &Device::flex())?;
-    let track = Track::builtin(&name)?;
+    let teacher_probe::ProbeArgs { teacher, track_name: name, track, steps } = teacher_probe::parse()?;
     let n = 32;
     let err = |position: f64, attitude_deg: f64, velocity: f64| ObsNoise {
         position,

@@ -45,13 +45,10 @@ impl BestSoFar {
         policy: &Policy,
         dir: Option<&Path>,
     ) -> Result<(), LearnerError> {
-        if best.as_ref().is_none_or(|b| candidate.beats(b)) {
-            if let Some(dir) = dir {
-                save(dir, &policy.to_bytes()?, &candidate)?;
-            }
-            *best = Some(candidate);
-        }
-        Ok(())
+        Self::offer_with(best, candidate, |c| match dir {
+            Some(dir) => save(dir, &policy.to_bytes()?, c),
+            None => Ok(()),
+        })
     }
 
     /// [`Self::offer`] for a policy already serialised (the bytes of [`Policy::to_bytes`]), as
@@ -62,8 +59,17 @@ impl BestSoFar {
         policy_bytes: &[u8],
         dir: &Path,
     ) -> Result<(), LearnerError> {
+        Self::offer_with(best, candidate, |c| save(dir, policy_bytes, c))
+    }
+
+    /// The one rule of both offers: `persist` runs, and must succeed, before `best` changes.
+    fn offer_with(
+        best: &mut Option<Self>,
+        candidate: Self,
+        persist: impl FnOnce(&Self) -> Result<(), LearnerError>,
+    ) -> Result<(), LearnerError> {
         if best.as_ref().is_none_or(|b| candidate.beats(b)) {
-            save(dir, policy_bytes, &candidate)?;
+            persist(&candidate)?;
             *best = Some(candidate);
         }
         Ok(())

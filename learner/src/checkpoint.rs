@@ -136,13 +136,11 @@ impl PpoLearner {
         let skeleton = Critic::new(&state.critic, &mut Rng::new(0), device)?;
         let critic = module_from_bytes(skeleton, &read(&critic_path)?)?;
         let (critic_norm, _) = RunningNorm::read_bytes(&read(&dir.join("critic_norm.bin"))?)?;
-        let mut learner = PpoLearner::from_parts(
+        let mut learner = PpoLearner::from_policy(
             state.ppo.clone(),
-            policy.config().clone(),
+            &policy,
             state.critic.clone(),
-            policy.actor().clone(),
             critic,
-            policy.obs_norm().clone(),
             state.n_envs,
             0,
             device,

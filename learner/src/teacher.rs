@@ -242,7 +242,11 @@ fn new_learner(cfg: &TeacherConfig, device: &Device) -> Result<PpoLearner, Learn
             device,
         );
     };
-    let bytes = fs::read(path).map_err(|e| LearnerError::io(path, e))?;
+    // The path comes from the config, so an unreadable one is a config mistake (exit code 64).
+    let bytes = fs::read(path).map_err(|e| LearnerError::Config {
+        key: "init_policy",
+        reason: format!("cannot read {}: {e}", path.display()),
+    })?;
     let init = Policy::from_bytes(&bytes, device)?;
     if init.config().obs_dim() != TEACHER_OBS_DIM {
         return Err(LearnerError::Config {
@@ -255,13 +259,11 @@ fn new_learner(cfg: &TeacherConfig, device: &Device) -> Result<PpoLearner, Learn
         });
     }
     let critic = Critic::new(&cfg.critic, &mut Rng::derive(cfg.seed, 0x7eac_0001), device)?;
-    let mut learner = PpoLearner::from_parts(
+    let mut learner = PpoLearner::from_policy(
         cfg.ppo.clone(),
-        init.config().clone(),
+        &init,
         cfg.critic.clone(),
-        init.actor().clone(),
         critic,
-        init.obs_norm().clone(),
         cfg.num_envs,
         cfg.seed,
         device,

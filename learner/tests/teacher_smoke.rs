@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use learner::teacher::{TeacherConfig, TrainOptions, train};
-use learner::{ActorInput, PpoLearner, RolloutBatch, RolloutSource, VecEnvSource};
+use learner::{ActorInput, LearnerError, PpoLearner, RolloutBatch, RolloutSource, VecEnvSource};
 use policy::burn::tensor::Device;
 use sim::{EvalConfig, VecEnv};
 
@@ -275,9 +275,17 @@ fn a_teacher_fine_tuned_from_a_policy_warms_its_critic_up_first() {
     let student = policy::Policy::new(&policy::ActorConfig::teacher(12), 1, &Device::flex()).unwrap();
     let wrong = dir.join("student.bin");
     std::fs::write(&wrong, student.to_bytes().unwrap()).unwrap();
-    let Err(err) = train(&TeacherConfig { init_policy: Some(wrong), ..frozen_cfg }, opts()) else {
+    let Err(err) = train(&TeacherConfig { init_policy: Some(wrong), ..frozen_cfg.clone() }, opts()) else {
         panic!("a 12-input policy became a teacher's init");
     };
-    assert!(err.to_string().contains("init_policy"), "{err}");
+    assert!(matches!(err, LearnerError::Config { key: "init_policy", .. }), "{err}");
+    let missing = dir.join("no-such-teacher.bin");
+    let Err(err) = train(&TeacherConfig { init_policy: Some(missing), ..frozen_cfg }, opts()) else {
+        panic!("a missing init policy was not refused");
+    };
+    assert!(
+        matches!(err, LearnerError::Config { key: "init_policy", .. }),
+        "a config error (exit 64): {err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

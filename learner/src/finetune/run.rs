@@ -113,17 +113,8 @@ pub(crate) fn new_learner(s: &RlSetup<'_>) -> Result<PpoLearner, LearnerError> {
         }
         (_, Some(init)) => {
             let critic = Critic::new(&critic_cfg, &mut Rng::derive(s.seed, 0xc217_0001), &s.device)?;
-            let mut l = PpoLearner::from_parts(
-                ppo,
-                init.config().clone(),
-                critic_cfg,
-                init.actor().clone(),
-                critic,
-                init.obs_norm().clone(),
-                cfg.num_envs,
-                s.seed,
-                &s.device,
-            )?;
+            let mut l =
+                PpoLearner::from_policy(ppo, init, critic_cfg, critic, cfg.num_envs, s.seed, &s.device)?;
             l.set_log_std(&vec![cfg.init_log_std; init.action_dim()])?;
             Ok(l)
         }

@@ -108,35 +108,25 @@ impl PpoLearner {
         let mut rng = Rng::derive(seed, 0x0a17_0001);
         let actor = Actor::new(&actor_cfg, &mut rng, device)?;
         let critic = Critic::new(&critic_cfg, &mut rng, device)?;
-        let actor_norm = RunningNorm::new(actor_cfg.obs_dim());
-        Self::from_parts(config, actor_cfg, critic_cfg, actor, critic, actor_norm, n_envs, seed, device)
+        let policy = Policy::from_parts(actor_cfg.clone(), actor, RunningNorm::new(actor_cfg.obs_dim()))?;
+        Self::from_policy(config, &policy, critic_cfg, critic, n_envs, seed, device)
     }
 
-    /// Start from given networks (e.g. a DAgger student as the actor for fine-tuning).
-    #[allow(clippy::too_many_arguments)]
-    pub fn from_parts(
+    /// Start from a trained policy — its actor, log-std and observation normaliser (a DAgger student
+    /// to fine-tune, a teacher to train on, a checkpoint to resume) — and the given critic.
+    pub fn from_policy(
         config: PpoConfig,
-        actor_cfg: ActorConfig,
+        policy: &Policy,
         critic_cfg: CriticConfig,
-        actor: Actor,
         critic: Critic,
-        actor_norm: RunningNorm,
         n_envs: usize,
         seed: u64,
         device: &Device,
     ) -> Result<Self, LearnerError> {
         config.validate()?;
-        actor_cfg.validate()?;
-        if actor_norm.dim() != actor_cfg.obs_dim() {
-            return Err(LearnerError::Config {
-                key: "actor.normalizer",
-                reason: format!(
-                    "normaliser has {} features, actor input has {}",
-                    actor_norm.dim(),
-                    actor_cfg.obs_dim()
-                ),
-            });
-        }
+        let actor_cfg = policy.config().clone();
+        let actor = policy.actor().clone();
+        let actor_norm = policy.obs_norm().clone();
         let train_device = device.clone().autodiff();
         let infer_device = device.clone().inner();
         let reward_norm =
