@@ -45,9 +45,12 @@ fn fly(students: &[Policy], env: &EnvConfig, track: &Track, eval: &EvalConfig) -
 fn line(label: &str, r: &EvalReport, gates: usize) -> String {
     let per_gate: Vec<String> =
         sim::gate_records(r, gates).iter().map(|g| format!("{}/{}", g.crashes, g.attempts)).collect();
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
     format!(
-        "{label:<24} SR {:>5.1}%  laps {:.2}  return {:>6.1}  crashes by gate {}",
+        "{label:<24} SR {:>5.1}%  MGE {}  LT {}  laps {:.2}  return {:>6.1}  crashes by gate {}",
         r.success_rate,
+        opt(r.mean_gate_error),
+        opt(r.lap_time),
         r.mean_laps,
         r.mean_return,
         per_gate.join(" ")
