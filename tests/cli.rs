@@ -65,6 +65,25 @@ fn invalid_eval_option_exits_64() {
 }
 
 #[test]
+fn missing_init_policy_exits_64() {
+    let out_dir = std::env::temp_dir().join(format!("bootfly-init-{}", std::process::id()));
+    let out = bootfly(&[
+        "train",
+        "teacher",
+        "--init-policy",
+        "/nonexistent/teacher.bin",
+        "--steps",
+        "1000",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("init_policy") && stderr.contains("/nonexistent/teacher.bin"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&out_dir);
+}
+
+#[test]
 fn render_writes_png_frames() {
     let dir = std::env::temp_dir().join(format!("bootfly-render-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);

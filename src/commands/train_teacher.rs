@@ -79,7 +79,10 @@ pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
     let outcome = train(
         &cfg,
         TrainOptions { out_dir: Some(&out), resume, device: Device::flex(), on_iteration: Some(&mut print) },
-    )?;
+    )
+    // What only training can check (an `init_policy` that is missing or the wrong size) is still
+    // a config mistake: exit 64 naming the key.
+    .map_err(config_error)?;
     println!(
         "done: {} iterations, {} env steps, {:.0} s; wrote {}",
         outcome.iterations,
