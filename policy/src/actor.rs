@@ -34,6 +34,20 @@ pub struct ActorConfig {
     /// written before it existed.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub blind_inputs: Vec<usize>,
+    /// K independently initialised networks of the same body whose tanh outputs are averaged
+    /// into the action mean (one log-std for all). Imitation fits every member to the labels on
+    /// its own, so their errors decorrelate and the mean's shrink; PPO then tunes the mean.
+    /// 1 (a single network) in files written before it existed.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub ensemble: usize,
+}
+
+fn one() -> usize {
+    1
+}
+
+fn is_one(k: &usize) -> bool {
+    *k == 1
 }
 
 impl ActorConfig {
@@ -47,6 +61,7 @@ impl ActorConfig {
             normalize_obs: true,
             deterministic: DeterministicAction::ExecutedMean,
             blind_inputs: Vec::new(),
+            ensemble: 1,
         }
     }
 
@@ -59,6 +74,7 @@ impl ActorConfig {
             normalize_obs: true,
             deterministic: DeterministicAction::Mean,
             blind_inputs: Vec::new(),
+            ensemble: 1,
         }
     }
 
@@ -95,6 +111,9 @@ impl ActorConfig {
                 reason: format!("index {i} is outside the {}-feature input", self.obs_dim()),
             });
         }
+        if self.ensemble == 0 {
+            return Err(PolicyError::Config { key: "actor.ensemble", reason: "must be ≥ 1".into() });
+        }
         if self.action_dim == 0 {
             return Err(PolicyError::Config { key: "actor.action_dim", reason: "must be ≥ 1".into() });
         }
@@ -107,8 +126,12 @@ impl ActorConfig {
 
 #[derive(Module, Debug)]
 pub struct Actor {
+    /// The network (the first member of an ensemble).
     pub net: Net,
     pub log_std: Param<Tensor<1>>,
+    /// Members 2..=K of an ensemble ([`ActorConfig::ensemble`]); empty for one network, so a
+    /// single actor's weights keep the names they had before ensembles existed.
+    pub members: Vec<Net>,
 }
 
 impl Actor {
@@ -116,18 +139,40 @@ impl Actor {
         cfg.validate()?;
         let net = Net::new(&cfg.net, cfg.action_dim, init::POLICY_HEAD_GAIN, rng, device)?;
         let log_std = init::param(Tensor::full([cfg.action_dim], cfg.init_log_std, device), rng);
-        Ok(Self { net, log_std })
+        // Drawn after the first member and the log-std, so a one-network actor is initialised
+        // exactly as before.
+        let members = (1..cfg.ensemble)
+            .map(|_| Net::new(&cfg.net, cfg.action_dim, init::POLICY_HEAD_GAIN, rng, device))
+            .collect::<Result<_, _>>()?;
+        Ok(Self { net, log_std, members })
     }
 
-    /// Action mean in [-1, 1]: `[B, obs_dim]` (normalised) → `[B, action_dim]`.
+    /// How many networks are averaged (1 without an ensemble).
+    pub fn ensemble_size(&self) -> usize {
+        1 + self.members.len()
+    }
+
+    /// Action mean in [-1, 1]: `[B, obs_dim]` (normalised) → `[B, action_dim]`; an ensemble's
+    /// is the mean of its members' squashed outputs.
     pub fn mean(&self, obs: Tensor<2>) -> Tensor<2> {
-        self.net.forward(obs).tanh()
+        let first = self.net.forward(obs.clone()).tanh();
+        if self.members.is_empty() {
+            return first;
+        }
+        let k = self.ensemble_size() as f64;
+        self.members.iter().fold(first, |sum, m| sum + m.forward(obs.clone()).tanh()).div_scalar(k)
     }
 
-    /// [`mean`](Self::mean) and the TCN embedding behind it (`None` for an MLP body).
-    pub fn mean_and_embedding(&self, obs: Tensor<2>) -> (Tensor<2>, Option<Tensor<2>>) {
-        let (out, embed) = self.net.forward_with_embedding(obs);
-        (out.tanh(), embed)
+    /// Every member's own action mean and the TCN embedding behind it (`None` for an MLP body),
+    /// first member first: imitation fits each member separately.
+    pub fn member_means_and_embeddings(&self, obs: Tensor<2>) -> Vec<(Tensor<2>, Option<Tensor<2>>)> {
+        std::iter::once(&self.net)
+            .chain(&self.members)
+            .map(|net| {
+                let (out, embed) = net.forward_with_embedding(obs.clone());
+                (out.tanh(), embed)
+            })
+            .collect()
     }
 
     pub fn log_std(&self) -> Tensor<1> {

@@ -118,10 +118,47 @@ fn same_seed_same_network() {
     assert!(bytes(9) == bytes(9), "same seed must give the same bytes");
 }
 
+/// An ensemble's first member is the network a single actor of the same seed gets (so adding
+/// members changes no existing run), the others differ, the action mean is the members' mean,
+/// and a single actor's file does not mention ensembles at all.
+#[test]
+fn an_ensemble_averages_its_members() {
+    let d = dev();
+    let single = ActorConfig::student_corners(4);
+    let cfg = ActorConfig { ensemble: 3, ..single.clone() };
+    let (one, three) = (Policy::new(&single, 9, &d).unwrap(), Policy::new(&cfg, 9, &d).unwrap());
+    assert_eq!((one.actor().ensemble_size(), three.actor().ensemble_size()), (1, 3));
+    let obs = data(5 * cfg.obs_dim(), 3);
+    let members: Vec<Vec<f32>> = three
+        .actor()
+        .member_means_and_embeddings(three.input_tensor(&obs, 5).unwrap())
+        .into_iter()
+        .map(|(m, _)| to_vec(m))
+        .collect();
+    let mut alone = vec![0.0; 20];
+    one.gaussian_means(&obs, 5, &mut alone).unwrap();
+    assert_eq!(members[0], alone);
+    assert!(members[1] != members[0] && members[2] != members[1]);
+    let mut mean = vec![0.0; 20];
+    three.gaussian_means(&obs, 5, &mut mean).unwrap();
+    for (i, m) in mean.iter().enumerate() {
+        let want = (members[0][i] + members[1][i] + members[2][i]) / 3.0;
+        assert!((m - want).abs() < 1e-6, "{m} vs {want}");
+    }
+    let header = |p: &Policy| {
+        let b = p.to_bytes().unwrap();
+        let n = 12 + u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize;
+        String::from_utf8_lossy(&b[12..n]).into_owned()
+    };
+    assert!(!header(&one).contains("ensemble") && header(&three).contains("\"ensemble\":3"));
+    assert!(Policy::new(&ActorConfig { ensemble: 0, ..single }, 9, &d).is_err());
+}
+
 #[test]
 fn policy_bytes_round_trip() {
     let d = dev();
-    for cfg in [ActorConfig::teacher(34), ActorConfig::student_corners(8)] {
+    let ensemble = ActorConfig { ensemble: 3, ..ActorConfig::student_corners(8) };
+    for cfg in [ActorConfig::teacher(34), ActorConfig::student_corners(8), ensemble] {
         let n_obs = cfg.obs_dim();
         let mut norm = RunningNorm::new(n_obs);
         norm.update(&data(10 * n_obs, 7), 10).unwrap();

@@ -103,6 +103,10 @@ pub struct PipelineArgs {
     /// student history length H
     #[arg(long)]
     pub history: Option<usize>,
+    /// K student networks trained side by side on the same imitation data, acting as the mean
+    /// of their actions (the student's `ensemble`) [default: 1]
+    #[arg(long)]
+    pub ensemble: Option<usize>,
     /// imitation budget, env steps
     #[arg(long)]
     pub il_steps: Option<u64>,
@@ -207,6 +211,9 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
     }
     if let Some(h) = a.history {
         cfg.set_history(h);
+    }
+    if let Some(k) = a.ensemble {
+        cfg.student.ensemble = k;
     }
     if let Some(n) = a.il_steps {
         cfg.il.total_steps = n;

@@ -38,7 +38,8 @@ struct Imitator {
 /// Mean losses of one minibatch, before the step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepLoss {
-    /// MSE between the student's mean action and the teacher's.
+    /// MSE between the student's mean action and the teacher's (an ensemble's: the mean of its
+    /// members' MSEs, which is what it trains on).
     pub action: f32,
     /// MSE of the auxiliary odometry head (`None` when the loss is off).
     pub aux: Option<f32>,
@@ -88,6 +89,13 @@ impl StudentTrainer {
         aux_weight: f32,
     ) -> Result<Self, LearnerError> {
         let actor = Actor::new(cfg, &mut Rng::derive(seed, 0x1a17_0001), device)?;
+        if aux_weight > 0.0 && cfg.ensemble > 1 {
+            return Err(LearnerError::Config {
+                key: "il.aux_weight",
+                reason: "the auxiliary odometry loss reads one TCN embedding; it needs student.ensemble = 1"
+                    .into(),
+            });
+        }
         let aux = if aux_weight > 0.0 { Some(aux_head(cfg, seed, device)?) } else { None };
         Self::from_parts(
             cfg.clone(),
@@ -215,15 +223,28 @@ impl StudentTrainer {
                 TensorData::new(labels[r.start * l..r.end * l].to_vec(), [m, l]),
                 device,
             );
-            let (mean, embed) = model.actor.mean_and_embedding(xs);
-            let squared = (mean - ys.clone().narrow(1, 0, a)).square();
-            let mse = squared.clone().mean();
-            let action_value = mse.clone().into_scalar::<f32>() as f64;
-            let action = match kind {
-                ActionLoss::Mse => mse,
-                // The epsilon keeps the gradient of √ finite at a perfect fit.
-                ActionLoss::Norm => squared.sum_dim(1).add_scalar(1e-8).sqrt().mean(),
-            };
+            // Every member of an ensemble fits the labels on its own (the mean of their
+            // losses), not their average: independent fits are what make their errors cancel.
+            let members = model.actor.member_means_and_embeddings(xs);
+            let k = members.len() as f64;
+            let target = ys.clone().narrow(1, 0, a);
+            let mut embed = None;
+            let (mut mse_sum, mut action) = (None::<Tensor<1>>, None::<Tensor<1>>);
+            for (mean, e) in members {
+                embed = embed.or(e);
+                let squared = (mean - target.clone()).square();
+                let mse = squared.clone().mean();
+                let member = match kind {
+                    ActionLoss::Mse => mse.clone(),
+                    // The epsilon keeps the gradient of √ finite at a perfect fit.
+                    ActionLoss::Norm => squared.sum_dim(1).add_scalar(1e-8).sqrt().mean(),
+                };
+                mse_sum = Some(mse_sum.map_or(mse.clone(), |s| s + mse));
+                action = Some(action.map_or(member.clone(), |s| s + member));
+            }
+            let (mse_sum, action) = (mse_sum.expect("≥ 1 member"), action.expect("≥ 1 member"));
+            let action_value = mse_sum.into_scalar::<f32>() as f64 / k;
+            let action = action.div_scalar(k);
             let (loss, aux_value) = match (&model.aux, embed) {
                 (Some(head), Some(e)) => {
                     let aux = (head.forward(e) - ys.narrow(1, a, AUX_DIM)).square().mean();
@@ -350,9 +371,9 @@ mod tests {
         overfit(ActionLoss::Norm);
     }
 
-    fn overfit(loss: ActionLoss) {
-        let h = 4;
-        let cfg = small_student(h, vec![64, 64]);
+    /// 16 random corner windows (H = `h`) with arbitrary action labels: the data, its windows
+    /// and labels, and the MSE of predicting the labels' mean.
+    fn tiny_dataset(h: usize) -> (FrameDataset, Vec<usize>, Vec<f32>, Vec<f32>, f32) {
         let mut rng = Rng::new(5);
         let mut data = FrameDataset::new(32, 4, -1.0);
         let mut prev = None;
@@ -368,7 +389,13 @@ mod tests {
         let mean: Vec<f32> = (0..4).map(|k| l.iter().skip(k).step_by(4).sum::<f32>() / 16.0).collect();
         let baseline =
             l.iter().enumerate().map(|(i, y)| (y - mean[i % 4]).powi(2)).sum::<f32>() / l.len() as f32;
+        (data, idx, w, l, baseline)
+    }
 
+    fn overfit(loss: ActionLoss) {
+        let h = 4;
+        let cfg = small_student(h, vec![64, 64]);
+        let (data, idx, w, l, baseline) = tiny_dataset(h);
         let mut t = StudentTrainer::new(&cfg, 1, &Device::flex(), 2, 1.0, 0.0).unwrap().with_loss(loss);
         t.fit_normalizer(&data, &idx, h).unwrap();
         assert!(t.norm().frozen);
@@ -379,6 +406,65 @@ mod tests {
         let last = t.loss(&w, &l, 16).unwrap();
         assert!(first > 0.5 * baseline, "an untrained student predicts ~0: {first} vs {baseline}");
         assert!(last < 0.02 * baseline, "loss {first} → {last}, baseline {baseline}");
+    }
+
+    /// Each member's own MSE on `rows` raw windows `w` against action labels `l`.
+    fn member_mses(p: &Policy, w: &[f32], l: &[f32], rows: usize) -> Vec<f32> {
+        let x = p.input_tensor(w, rows).unwrap();
+        let y = Tensor::<2>::from_data(TensorData::new(l.to_vec(), [rows, 4]), p.device());
+        let members = p.actor().member_means_and_embeddings(x);
+        members.into_iter().map(|(m, _)| (m - y.clone()).square().mean().into_scalar::<f32>()).collect()
+    }
+
+    /// An ensemble of three trains every member to fit the labels itself (not merely their
+    /// mean), from starts that differ; the deployed student acts as the members' mean, and a
+    /// checkpoint restores all three. The auxiliary loss is refused for it.
+    #[test]
+    fn every_member_of_an_ensemble_fits() {
+        let h = 4;
+        let cfg = ActorConfig { ensemble: 3, ..small_student(h, vec![64, 64]) };
+        let (data, idx, w, l, baseline) = tiny_dataset(h);
+        let device = Device::flex();
+        let mut t = StudentTrainer::new(&cfg, 1, &device, 2, 1.0, 0.0).unwrap();
+        t.fit_normalizer(&data, &idx, h).unwrap();
+        let start = t.policy().unwrap();
+        assert_eq!(start.actor().ensemble_size(), 3);
+        let outs: Vec<Vec<f32>> = start
+            .actor()
+            .member_means_and_embeddings(start.input_tensor(&w, 16).unwrap())
+            .into_iter()
+            .map(|(m, _)| m.into_data().try_into_vec::<f32>().unwrap())
+            .collect();
+        let gap = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
+        assert!(gap(&outs[0], &outs[1]) > 1e-3 && gap(&outs[1], &outs[2]) > 1e-3, "members start apart");
+
+        for _ in 0..300 {
+            t.step(&w, &l, 16, 3e-3).unwrap();
+        }
+        let p = t.policy().unwrap();
+        for (i, mse) in member_mses(&p, &w, &l, 16).into_iter().enumerate() {
+            assert!(mse < 0.02 * baseline, "member {i}: MSE {mse}, baseline {baseline}");
+        }
+        let x = p.input_tensor(&w, 16).unwrap();
+        let members = p.actor().member_means_and_embeddings(x);
+        let mut averaged = vec![0.0f32; 16 * 4];
+        for (m, _) in members {
+            let m: Vec<f32> = m.into_data().try_into_vec::<f32>().unwrap();
+            averaged.iter_mut().zip(&m).for_each(|(s, v)| *s += v / 3.0);
+        }
+        let mut acted = vec![0.0f32; 16 * 4];
+        p.mean_actions(&w, 16, &mut acted).unwrap();
+        assert!(gap(&acted, &averaged) < 1e-5, "the policy acts as the members' mean");
+
+        let dir = std::env::temp_dir().join(format!("bootfly-ensemble-trainer-{}", std::process::id()));
+        t.save(&dir).unwrap();
+        let mut back = StudentTrainer::load(&dir, &device, 2, 1.0, 0.0).unwrap();
+        assert_eq!(back.policy().unwrap().actor().ensemble_size(), 3);
+        assert_eq!(t.step(&w, &l, 16, 1e-3).unwrap(), back.step(&w, &l, 16, 1e-3).unwrap());
+        std::fs::remove_dir_all(&dir).unwrap();
+
+        let aux = StudentTrainer::new(&cfg, 1, &device, 1, 1.0, 0.5);
+        assert!(matches!(aux, Err(LearnerError::Config { key: "il.aux_weight", .. })));
     }
 
     /// With the auxiliary loss on, labels are action ‖ odometry targets: both losses fall, the

@@ -286,6 +286,15 @@ impl PipelineConfig {
                 format!("{:?} for {:?} frames, need {streams:?}", tcn.streams, self.obs),
             );
         }
+        if self.student.ensemble == 0 {
+            return bad("student.ensemble", "must be ≥ 1".into());
+        }
+        if self.student.ensemble > 1 && self.il.aux_weight > 0.0 {
+            return bad(
+                "il.aux_weight",
+                "the auxiliary odometry loss reads one TCN embedding; it needs student.ensemble = 1".into(),
+            );
+        }
         self.student.validate()?;
         if self.obs.uses_pixels() {
             if self.pixels.encoder.is_none() {
