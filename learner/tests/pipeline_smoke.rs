@@ -297,3 +297,28 @@ fn the_auxiliary_loss_trains_and_resumes() {
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&cut);
 }
+
+/// An ensemble student (two networks) goes through DAgger and Algorithm 1 as one policy: both
+/// phases' files keep both members, fine-tuning moves them, and a run interrupted in each phase
+/// resumes to the uninterrupted run's metrics.
+#[test]
+fn an_ensemble_student_imitates_fine_tunes_and_resumes() {
+    let mut cfg = tiny(Method::Ours);
+    cfg.student.ensemble = 2;
+    let whole = tmp("ensemble-whole");
+    assert!(run(&cfg, &whole, false, None).finished);
+    let load = |p: PathBuf| policy::Policy::from_bytes(&std::fs::read(p).unwrap(), &Device::flex()).unwrap();
+    let (imitated, tuned) = (load(whole.join("il/student.bin")), load(whole.join("rl/policy.bin")));
+    assert_eq!((imitated.actor().ensemble_size(), tuned.actor().ensemble_size()), (2, 2));
+    assert_eq!(tuned.config().ensemble, 2);
+    assert_ne!(imitated.to_bytes().unwrap(), tuned.to_bytes().unwrap(), "PPO moved the ensemble");
+    let want = deterministic(&whole);
+
+    let cut = tmp("ensemble-cut");
+    assert!(!run(&cfg, &cut, false, Some(Stop::AfterIlRounds(1))).finished);
+    assert!(!run(&cfg, &cut, true, Some(Stop::AfterRlIterations(2))).finished);
+    assert!(run(&cfg, &cut, true, None).finished);
+    assert_eq!(deterministic(&cut), want);
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&cut);
+}

@@ -420,5 +420,13 @@ mod tests {
         assert!(c.validate().is_ok());
         c.env.obs_noise = noise;
         assert!(matches!(c.validate(), Err(LearnerError::Config { key: "env.obs_noise", .. })));
+        // An ensemble student trains without the auxiliary loss (it reads one embedding).
+        let mut c = PipelineConfig::quick(Method::Dagger, "splits");
+        c.student.ensemble = 3;
+        assert!(c.validate().is_ok());
+        c.il.aux_weight = 0.5;
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "il.aux_weight", .. })));
+        c.student.ensemble = 0;
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "student.ensemble", .. })));
     }
 }
