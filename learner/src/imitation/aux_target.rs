@@ -17,6 +17,8 @@ use std::ops::Range;
 use sim::TEACHER_OBS_DIM;
 use sim::observation::teacher_layout;
 
+use crate::error::LearnerError;
+
 /// The slice of the privileged state regressed: the rotation's two columns, v and ω.
 pub const AUX_STATE: Range<usize> = teacher_layout::ROTATION.start..teacher_layout::BODY_RATES.end;
 
@@ -28,6 +30,19 @@ pub const AUX_DIM: usize = AUX_STATE.end - AUX_STATE.start;
 /// so a round's targets never depend on what else is in the dataset.
 const VELOCITY_SCALE: f32 = 0.1;
 const RATE_SCALE: f32 = 0.2;
+
+/// The one rule for combining the auxiliary loss with an ensemble student: the head reads one
+/// TCN embedding, and which member's would be arbitrary, so `aux_weight > 0` needs one network.
+pub fn check_ensemble(ensemble: usize, aux_weight: f32) -> Result<(), LearnerError> {
+    if ensemble > 1 && aux_weight > 0.0 {
+        return Err(LearnerError::Config {
+            key: "il.aux_weight",
+            reason: "the auxiliary odometry loss reads one TCN embedding; it needs student.ensemble = 1"
+                .into(),
+        });
+    }
+    Ok(())
+}
 
 /// Floats per stored label: the action (4), then the targets when the auxiliary loss is on.
 pub fn label_dim(aux: bool) -> usize {

@@ -89,13 +89,7 @@ impl StudentTrainer {
         aux_weight: f32,
     ) -> Result<Self, LearnerError> {
         let actor = Actor::new(cfg, &mut Rng::derive(seed, 0x1a17_0001), device)?;
-        if aux_weight > 0.0 && cfg.ensemble > 1 {
-            return Err(LearnerError::Config {
-                key: "il.aux_weight",
-                reason: "the auxiliary odometry loss reads one TCN embedding; it needs student.ensemble = 1"
-                    .into(),
-            });
-        }
+        aux_target::check_ensemble(cfg.ensemble, aux_weight)?;
         let aux = if aux_weight > 0.0 { Some(aux_head(cfg, seed, device)?) } else { None };
         Self::from_parts(
             cfg.clone(),
@@ -229,22 +223,23 @@ impl StudentTrainer {
             let k = members.len() as f64;
             let target = ys.clone().narrow(1, 0, a);
             let mut embed = None;
-            let (mut mse_sum, mut action) = (None::<Tensor<1>>, None::<Tensor<1>>);
-            for (mean, e) in members {
-                embed = embed.or(e);
-                let squared = (mean - target.clone()).square();
-                let mse = squared.clone().mean();
-                let member = match kind {
-                    ActionLoss::Mse => mse.clone(),
-                    // The epsilon keeps the gradient of √ finite at a perfect fit.
-                    ActionLoss::Norm => squared.sum_dim(1).add_scalar(1e-8).sqrt().mean(),
-                };
-                mse_sum = Some(mse_sum.map_or(mse.clone(), |s| s + mse));
-                action = Some(action.map_or(member.clone(), |s| s + member));
-            }
-            let (mse_sum, action) = (mse_sum.expect("≥ 1 member"), action.expect("≥ 1 member"));
-            let action_value = mse_sum.into_scalar::<f32>() as f64 / k;
-            let action = action.div_scalar(k);
+            let (mses, fits): (Vec<Tensor<1>>, Vec<Tensor<1>>) = members
+                .into_iter()
+                .map(|(mean, e)| {
+                    embed = embed.take().or(e);
+                    let squared = (mean - target.clone()).square();
+                    let mse = squared.clone().mean();
+                    let fit = match kind {
+                        ActionLoss::Mse => mse.clone(),
+                        // The epsilon keeps the gradient of √ finite at a perfect fit.
+                        ActionLoss::Norm => squared.sum_dim(1).add_scalar(1e-8).sqrt().mean(),
+                    };
+                    (mse, fit)
+                })
+                .unzip();
+            let sum = |v: Vec<Tensor<1>>| v.into_iter().reduce(|s, t| s + t).expect("≥ 1 member");
+            let action_value = sum(mses).into_scalar::<f32>() as f64 / k;
+            let action = sum(fits).div_scalar(k);
             let (loss, aux_value) = match (&model.aux, embed) {
                 (Some(head), Some(e)) => {
                     let aux = (head.forward(e) - ys.narrow(1, a, AUX_DIM)).square().mean();

@@ -289,12 +289,7 @@ impl PipelineConfig {
         if self.student.ensemble == 0 {
             return bad("student.ensemble", "must be ≥ 1".into());
         }
-        if self.student.ensemble > 1 && self.il.aux_weight > 0.0 {
-            return bad(
-                "il.aux_weight",
-                "the auxiliary odometry loss reads one TCN embedding; it needs student.ensemble = 1".into(),
-            );
-        }
+        crate::imitation::aux_target::check_ensemble(self.student.ensemble, self.il.aux_weight)?;
         self.student.validate()?;
         if self.obs.uses_pixels() {
             if self.pixels.encoder.is_none() {
