@@ -19,6 +19,8 @@ pub struct Cli {
 pub enum Command {
     /// Evaluate a pilot with the paper's protocol and print SR / MGE / LT.
     Eval(EvalArgs),
+    /// Join trained policies (e.g. an imitation run's `il/snapshots/`) into one ensemble policy.
+    Ensemble(crate::commands::ensemble::EnsembleArgs),
     /// Fly the scripted pilot and write the camera's rendered frames as PNG files.
     Render(RenderArgs),
     /// Pretrain the compact image encoder on rendered frames and write the frozen artifact.

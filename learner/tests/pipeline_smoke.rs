@@ -322,3 +322,42 @@ fn an_ensemble_student_imitates_fine_tunes_and_resumes() {
     let _ = std::fs::remove_dir_all(&whole);
     let _ = std::fs::remove_dir_all(&cut);
 }
+
+/// `il.snapshots`: the students of the last round ends before the final one join the final
+/// student as members, written under `il/snapshots/` so that a run interrupted between them
+/// resumes to the same student.
+#[test]
+fn snapshot_members_join_the_final_student_and_survive_a_resume() {
+    let mut cfg = tiny(Method::Dagger);
+    cfg.il.snapshots = 2;
+    let whole = tmp("snapshots-whole");
+    assert!(run(&cfg, &whole, false, None).finished);
+    let load = |p: PathBuf| policy::Policy::from_bytes(&std::fs::read(p).unwrap(), &Device::flex()).unwrap();
+    let joined = load(whole.join("il/student.bin"));
+    assert_eq!(joined.actor().ensemble_size(), 3);
+    let (last, snap2) =
+        (load(whole.join("il/checkpoint/student.bin")), load(whole.join("il/snapshots/round-002.bin")));
+    assert!(
+        whole.join("il/snapshots/round-001.bin").is_file()
+            && !whole.join("il/snapshots/round-000.bin").exists()
+    );
+    let obs: Vec<f32> = (0..2 * joined.obs_dim()).map(|i| (i % 7) as f32 * 0.1).collect();
+    let means = |p: &policy::Policy| {
+        let mut out = vec![0.0; 2 * p.action_dim()];
+        p.gaussian_means(&obs, 2, &mut out).unwrap();
+        out
+    };
+    assert_ne!(means(&last), means(&snap2), "the last round moved the network");
+    assert_ne!(means(&joined), means(&last), "the snapshots take part in the action");
+
+    let cut = tmp("snapshots-cut");
+    assert!(!run(&cfg, &cut, false, Some(Stop::AfterIlRounds(2))).finished);
+    assert!(run(&cfg, &cut, true, None).finished);
+    assert_eq!(
+        std::fs::read(cut.join("student.bin")).unwrap(),
+        std::fs::read(whole.join("student.bin")).unwrap()
+    );
+    assert_eq!(deterministic(&cut), deterministic(&whole));
+    let _ = std::fs::remove_dir_all(&whole);
+    let _ = std::fs::remove_dir_all(&cut);
+}

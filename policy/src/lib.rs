@@ -30,6 +30,7 @@ pub mod bytes;
 pub mod critic;
 pub mod deterministic;
 pub mod encoder;
+pub mod ensemble;
 pub mod error;
 pub mod gaussian;
 pub mod init;

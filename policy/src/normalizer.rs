@@ -40,6 +40,16 @@ impl RunningNorm {
         &self.mean
     }
 
+    /// Whether `other` normalises every input exactly as `self` does (whether either is frozen
+    /// does not matter).
+    pub fn same_statistics(&self, other: &RunningNorm) -> bool {
+        self.mean == other.mean
+            && self.m2 == other.m2
+            && self.count == other.count
+            && self.clip == other.clip
+            && self.eps == other.eps
+    }
+
     /// Population variance per feature (1 before any data, so normalising is the identity).
     pub fn var(&self) -> Vec<f64> {
         if self.count == 0.0 {

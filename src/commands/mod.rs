@@ -2,6 +2,7 @@
 
 pub mod actor;
 pub mod coordinator;
+pub mod ensemble;
 mod env_setup;
 mod eval;
 pub mod learner;
@@ -19,6 +20,7 @@ use crate::cli::{Cli, Command};
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Eval(a) => eval::run(a),
+        Command::Ensemble(a) => ensemble::run(a),
         Command::Render(a) => render::run(a),
         Command::PretrainEncoder(a) => pretrain_encoder::run(a),
         Command::Learner(a) => learner::run(a),

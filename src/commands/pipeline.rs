@@ -107,6 +107,10 @@ pub struct PipelineArgs {
     /// of their actions (the student's `ensemble`) [default: 1]
     #[arg(long)]
     pub ensemble: Option<usize>,
+    /// also join the students of the last M imitation round ends into the final student as
+    /// ensemble members (`il.snapshots`) [default: 0]
+    #[arg(long)]
+    pub snapshots: Option<usize>,
     /// imitation budget, env steps
     #[arg(long)]
     pub il_steps: Option<u64>,
@@ -214,6 +218,9 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
     }
     if let Some(k) = a.ensemble {
         cfg.student.ensemble = k;
+    }
+    if let Some(m) = a.snapshots {
+        cfg.il.snapshots = m;
     }
     if let Some(n) = a.il_steps {
         cfg.il.total_steps = n;

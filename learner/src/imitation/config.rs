@@ -83,6 +83,12 @@ pub struct ImitationConfig {
     pub eval: EvalConfig,
     /// Keep the per-round data files after the phase finished (they are needed only to resume).
     pub keep_data: bool,
+    /// Add the students of the last `snapshots` round ends before the final one to the final
+    /// student as ensemble members (a snapshot ensemble, 0: off). With `lr_per_round` every
+    /// round restarts at `lr_start` and settles at `lr_end`, so each round ends in its own
+    /// minimum: the snapshots cost no gradient steps or samples, only inference. DAgger's own
+    /// rollouts use the network being trained.
+    pub snapshots: usize,
 }
 
 impl Default for ImitationConfig {
@@ -107,6 +113,7 @@ impl Default for ImitationConfig {
             log_every: 50,
             eval: EvalConfig { trials: 16, max_steps: 1500, ..EvalConfig::default() },
             keep_data: false,
+            snapshots: 0,
         }
     }
 }
@@ -167,6 +174,9 @@ impl ImitationConfig {
         }
         if self.log_every == 0 {
             return bad("il.log_every", "must be ≥ 1");
+        }
+        if self.snapshots >= self.rounds {
+            return bad("il.snapshots", "must be below il.rounds (the final round is always a member)");
         }
         Ok(())
     }
@@ -256,6 +266,8 @@ mod tests {
         assert_eq!(c.beta_at(2), 0.25);
         assert_eq!(ImitationConfig { method: IlMethod::Bc, ..c.clone() }.beta_at(2), 1.0);
         assert!(ImitationConfig { rounds: 0, ..c.clone() }.validate().is_err());
+        assert!(ImitationConfig { snapshots: 2, ..c.clone() }.validate().is_ok());
+        assert!(ImitationConfig { snapshots: 3, ..c.clone() }.validate().is_err());
         // One decay over the phase, or one per round restarting at each round's first step.
         let (r1, r2) = (c.grad_steps_through(0), c.grad_steps_through(1));
         assert_eq!(c.lr_at(1, r1), c.lr_schedule().at(r1));

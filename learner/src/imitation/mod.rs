@@ -7,6 +7,7 @@
 //! - [`trainer`]: MSE regression of the student's mean onto the labels (Adam, data-parallel).
 //! - [`aux_target`]: the optional auxiliary loss's privileged odometry targets.
 //! - [`schedule`]: the paper's linear-then-constant learning rate and DAgger's β_i.
+//! - `snapshots`: `il.snapshots`, round-end students joined into the final one as an ensemble.
 //! - [`config`] / [`run`]: BC and DAgger as rounds of collect → aggregate → train with
 //!   checkpoints and exact resume at round boundaries.
 
@@ -18,6 +19,7 @@ pub mod expert;
 mod parallel;
 pub mod run;
 pub mod schedule;
+mod snapshots;
 pub mod trainer;
 
 pub use collect::{CollectOutput, CollectSpec, collect};

@@ -4,7 +4,7 @@
 //! Round r collects on fresh environments seeded from (seed, r) with its own mixing stream, so a
 //! run resumed at a round boundary replays exactly what an uninterrupted run does. Under `dir`:
 //! `data/round-NNN.bin` (that round's frames, written once), `checkpoint/` (student, Adam,
-//! `state.json`) and, at the end, `student.bin`.
+//! `state.json`), `snapshots/round-NNN.bin` with `il.snapshots` and, at the end, `student.bin`.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -23,6 +23,7 @@ use crate::imitation::collect::{CollectOutput, CollectSpec, collect};
 use crate::imitation::config::ImitationConfig;
 use crate::imitation::dataset::FrameDataset;
 use crate::imitation::expert::Expert;
+use crate::imitation::snapshots::Snapshots;
 use crate::imitation::trainer::StudentTrainer;
 use crate::metrics::{MetricsLine, MetricsSink, remove_phase, truncate_phase};
 use crate::observe::{ActorInput, StudentObs};
@@ -171,6 +172,7 @@ pub fn run_imitation_with(
             (trainer, st, new_dataset())
         }
     };
+    let mut snapshots = Snapshots::new(cfg.snapshots, cfg.rounds, st.rounds_done, s.dir, &s.device)?;
     let mut shuffle = Rng::from_state(st.shuffle_rng);
     let plan = cfg.steps_per_env();
     let started = Instant::now();
@@ -282,6 +284,8 @@ pub fn run_imitation_with(
             last_eval = Some(report);
         }
         metrics.write(&line)?;
+        // Before the checkpoint, so a resumed run finds every snapshot of the rounds it skips.
+        snapshots.after_round(st.rounds_done, || trainer.policy(), s.dir)?;
         if let Some(c) = &ckpt {
             let mut files = trainer.checkpoint_files()?;
             files.push((
@@ -303,7 +307,7 @@ pub fn run_imitation_with(
         }
     }
 
-    let policy = trainer.policy()?;
+    let policy = snapshots.join(trainer.policy()?)?;
     if let Some(dir) = s.dir {
         write_file_atomic(&dir.join("student.bin"), &policy.to_bytes()?)?;
         if !cfg.keep_data {
