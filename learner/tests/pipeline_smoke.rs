@@ -73,6 +73,10 @@ fn run(
         .unwrap()
 }
 
+fn load_policy(path: PathBuf) -> policy::Policy {
+    policy::Policy::from_bytes(&std::fs::read(path).unwrap(), &Device::flex()).unwrap()
+}
+
 fn deterministic(dir: &Path) -> Vec<MetricsLine> {
     read_metrics(&dir.join("metrics.jsonl")).unwrap().iter().map(MetricsLine::deterministic).collect()
 }
@@ -307,8 +311,8 @@ fn an_ensemble_student_imitates_fine_tunes_and_resumes() {
     cfg.student.ensemble = 2;
     let whole = tmp("ensemble-whole");
     assert!(run(&cfg, &whole, false, None).finished);
-    let load = |p: PathBuf| policy::Policy::from_bytes(&std::fs::read(p).unwrap(), &Device::flex()).unwrap();
-    let (imitated, tuned) = (load(whole.join("il/student.bin")), load(whole.join("rl/policy.bin")));
+    let (imitated, tuned) =
+        (load_policy(whole.join("il/student.bin")), load_policy(whole.join("rl/policy.bin")));
     assert_eq!((imitated.actor().ensemble_size(), tuned.actor().ensemble_size()), (2, 2));
     assert_eq!(tuned.config().ensemble, 2);
     assert_ne!(imitated.to_bytes().unwrap(), tuned.to_bytes().unwrap(), "PPO moved the ensemble");
@@ -332,11 +336,12 @@ fn snapshot_members_join_the_final_student_and_survive_a_resume() {
     cfg.il.snapshots = 2;
     let whole = tmp("snapshots-whole");
     assert!(run(&cfg, &whole, false, None).finished);
-    let load = |p: PathBuf| policy::Policy::from_bytes(&std::fs::read(p).unwrap(), &Device::flex()).unwrap();
-    let joined = load(whole.join("il/student.bin"));
+    let joined = load_policy(whole.join("il/student.bin"));
     assert_eq!(joined.actor().ensemble_size(), 3);
-    let (last, snap2) =
-        (load(whole.join("il/checkpoint/student.bin")), load(whole.join("il/snapshots/round-002.bin")));
+    let (last, snap2) = (
+        load_policy(whole.join("il/checkpoint/student.bin")),
+        load_policy(whole.join("il/snapshots/round-002.bin")),
+    );
     assert!(
         whole.join("il/snapshots/round-001.bin").is_file()
             && !whole.join("il/snapshots/round-000.bin").exists()
