@@ -3,7 +3,9 @@
 //! attempts), the share of frames in which all four / none of the target gate's corners are in the
 //! image (before detector noise and dropouts), the corners of other gates in view (distractors,
 //! the u-sorted list cannot tell them apart), the speed, and the angle between the camera's axis
-//! and the gate's centre (the perception reward's δ).
+//! and the gate's centre (the perception reward's δ), and where in the opening the policy passes
+//! (distance from the centre where the path crosses the gate plane: mean, 90th percentile, max;
+//! the drone's centre must stay within inner/2 − radius = 0.6 m of it on the default gates).
 //!
 //! ```text
 //! cargo run --release -p learner --example gate_approach -- POLICY [track] [trials]
@@ -17,7 +19,7 @@ use policy::burn::tensor::Device;
 use policy::{NetConfig, Policy};
 use sim::{BatchPolicy, EnvConfig, EvalConfig, Track, VecEnv};
 
-#[derive(Default, Clone, Copy)]
+#[derive(Default, Clone)]
 struct GateStats {
     frames: u64,
     all_four: u64,
@@ -25,6 +27,16 @@ struct GateStats {
     distractors: u64,
     speed: f64,
     camera_angle: f64,
+    /// distance from the gate's centre at each pass, m
+    pass_offsets: Vec<f64>,
+}
+
+/// What the last call saw of one env, to find the step that passed a gate.
+#[derive(Clone, Copy)]
+struct Last {
+    gates_passed: u32,
+    next_gate: usize,
+    position: [f64; 3],
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -47,13 +59,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let eval = EvalConfig { trials, ..EvalConfig::default() };
     let mut actor = MeanActor::new(&policy, input);
     let mut stats = vec![GateStats::default(); n_gates];
+    let mut last: Vec<Option<Last>> = Vec::new();
     let mut observe = |venv: &VecEnv, actions: &mut [f32]| {
         let sh = venv.shared();
-        for (env, done) in venv.envs().iter().zip(venv.done()) {
+        last.resize(venv.envs().len(), None);
+        for ((env, done), seen) in venv.envs().iter().zip(venv.done()).zip(last.iter_mut()) {
             if *done {
+                *seen = None;
                 continue;
             }
             let s = env.state();
+            let passed = env.stats().gates_passed;
+            if let Some(l) = seen.filter(|l| passed == l.gates_passed + 1) {
+                // the crossing of the gate plane lies between the last position and this one
+                let gate = &env.track().gates[l.next_gate];
+                let (a, b) = (gate.to_local(&l.position.into()), gate.to_local(&s.position));
+                let t = if b.x != a.x { (-a.x / (b.x - a.x)).clamp(0.0, 1.0) } else { 0.0 };
+                let cross = a + (b - a) * t;
+                stats[l.next_gate].pass_offsets.push(cross.y.hypot(cross.z));
+            }
+            *seen =
+                Some(Last { gates_passed: passed, next_gate: env.next_gate(), position: s.position.into() });
             let r = s.rotation();
             let target = env.next_gate();
             let in_view = |g: usize| {
@@ -79,12 +105,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("{path} on {name}: {}", report.summary());
     let records = sim::gate_records(&report, n_gates);
     println!(
-        "gate | attempts | crashes (share) | all 4 corners in view | none in view | other corners in view | speed [m/s] | camera axis to gate [deg]"
+        "gate | attempts | crashes (share) | all 4 corners in view | none in view | other corners in view | speed [m/s] | camera axis to gate [deg] | pass offset mean / p90 / max [m]"
     );
-    for (g, st) in stats.iter().enumerate() {
+    for (g, st) in stats.iter_mut().enumerate() {
         let f = st.frames.max(1) as f64;
+        st.pass_offsets.sort_by(f64::total_cmp);
+        let n = st.pass_offsets.len();
+        let offsets = if n == 0 {
+            "-".to_string()
+        } else {
+            let mean = st.pass_offsets.iter().sum::<f64>() / n as f64;
+            format!(
+                "{mean:.2} / {:.2} / {:.2}",
+                st.pass_offsets[(n * 9 / 10).min(n - 1)],
+                st.pass_offsets[n - 1]
+            )
+        };
         println!(
-            "{g} | {} | {} ({:.2}) | {:.0} % | {:.0} % | {:.1} | {:.1} | {:.0}",
+            "{g} | {} | {} ({:.2}) | {:.0} % | {:.0} % | {:.1} | {:.1} | {:.0} | {offsets}",
             records[g].attempts,
             records[g].crashes,
             records[g].crashes as f64 / records[g].attempts.max(1) as f64,

@@ -411,12 +411,14 @@ impl Env {
         let target = self.next_gate;
         let mut crash = None;
         let mut passed = false;
+        let mut pass_error = 0.0;
         if !self.state.is_finite() {
             crash = Some(CrashCause::NonFinite);
         } else {
             match self.track.gates[target].check_segment(&p0, &p1, radius, cfg.miss_radius) {
                 SegmentEvent::Passed { error } => {
                     passed = true;
+                    pass_error = error;
                     self.stats.gate_error_sum += error;
                     self.stats.gate_errors += 1;
                 }
@@ -470,6 +472,7 @@ impl Env {
                 prev_action: &self.last_action,
                 body_rates: &if omega.iter().all(|x| x.is_finite()) { omega } else { Vector3::zeros() },
                 passed,
+                pass_error,
                 crashed: crash.is_some(),
             },
         );

@@ -5,7 +5,9 @@
 //! - r_perc  = λ₂ exp(−λ_δ δ_cam⁴) — keeping the next gate near the camera's optical axis;
 //! - r_act   = −λ₃ ‖a_t − a_{t−1}‖ (L2 norm) — action smoothness;
 //! - r_br    = −λ₄ ‖ω_t‖ — body rates;
-//! - r_pass  = +c₁ on passing the next gate;
+//! - r_pass  = +c₁ on passing the next gate, less λ_off · e for passing e metres from its centre
+//!   (λ_off = [`RewardConfig::gate_offset`], 0 in the paper; a teacher-shaping option: a teacher
+//!   that cuts close to the rim leaves its imitators no room for their path errors);
 //! - r_crash = −c₂ on a crash (which ends the episode).
 //!
 //! **Sign of the perception exponent.** The paper prints r_perc = λ₂ exp(λ₃ δ_cam⁴) with a positive
@@ -36,6 +38,8 @@ pub struct RewardConfig {
     pub body_rate: f64,
     /// c₁, bonus for passing the next gate
     pub gate_pass: f64,
+    /// λ_off, per metre of distance from the gate's centre at a pass (0: the paper's reward)
+    pub gate_offset: f64,
     /// c₂, penalty for crashing
     pub crash: f64,
 }
@@ -49,6 +53,7 @@ impl Default for RewardConfig {
             action_smoothness: 2e-4,
             body_rate: 5e-4,
             gate_pass: 10.0,
+            gate_offset: 0.0,
             crash: 4.0,
         }
     }
@@ -71,6 +76,7 @@ impl RewardConfig {
             ("action_smoothness", self.action_smoothness),
             ("body_rate", self.body_rate),
             ("gate_pass", self.gate_pass),
+            ("gate_offset", self.gate_offset),
             ("crash", self.crash),
         ];
         for (name, v) in fields {
@@ -139,6 +145,9 @@ pub struct RewardInputs<'a> {
     /// ω_B after the step, rad/s
     pub body_rates: &'a Vector3<f64>,
     pub passed: bool,
+    /// distance from the passed gate's centre where the path crossed its plane, m (read only when
+    /// `passed`)
+    pub pass_error: f64,
     pub crashed: bool,
 }
 
@@ -160,7 +169,7 @@ pub fn compute(cfg: &RewardConfig, inp: &RewardInputs) -> RewardTerms {
         perception: cfg.perception * (-cfg.perception_exp * inp.camera_angle.powi(4)).exp(),
         action: -cfg.action_smoothness * action_change,
         body_rate: -cfg.body_rate * inp.body_rates.norm(),
-        pass: if inp.passed { cfg.gate_pass } else { 0.0 },
+        pass: if inp.passed { cfg.gate_pass - cfg.gate_offset * inp.pass_error } else { 0.0 },
         crash: if inp.crashed { -cfg.crash } else { 0.0 },
     }
 }
@@ -189,6 +198,7 @@ mod tests {
             prev_action: pa,
             body_rates: w,
             passed: false,
+            pass_error: 0.3,
             crashed: false,
         }
     }
@@ -221,7 +231,9 @@ mod tests {
         let mut inp = inputs(&a, &a, &w, 0.0);
         inp.passed = true;
         let r = compute(&cfg, &inp);
-        assert_eq!(r.pass, 10.0);
+        assert_eq!(r.pass, 10.0, "the paper's reward ignores where in the opening the pass was");
+        let off_centre = compute(&RewardConfig { gate_offset: 5.0, ..cfg }, &inp);
+        assert!((off_centre.pass - (10.0 - 5.0 * 0.3)).abs() < 1e-12);
         assert_eq!(r.action, 0.0);
         assert!((r.perception - 0.025).abs() < 1e-15, "peak at δ = 0");
         inp.passed = false;
