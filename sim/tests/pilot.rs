@@ -53,3 +53,26 @@ fn recorded_flights_follow_the_trials_without_changing_them() {
     let (_, none) = sim::evaluate_recorded(&cfg, track(), &eval, &mut act, 0).unwrap();
     assert!(none.is_empty());
 }
+
+#[test]
+fn gate_offset_charges_each_pass_by_its_distance_from_the_centre() {
+    let lambda = 7.0;
+    let mut cfg = EnvConfig { track: "splits".into(), ..EnvConfig::default() };
+    cfg.reward.gate_offset = lambda;
+    let eval = EvalConfig { trials: 6, max_laps: 1, seed: 5, ..EvalConfig::default() };
+    let pilot = ScriptedPilot::default();
+    let r = evaluate(&cfg, Track::builtin("splits").unwrap(), &eval, &mut |v: &VecEnv, a: &mut [f32]| {
+        pilot.act_batch(v, a)
+    })
+    .unwrap();
+    let pass_term = sim::RewardTerms::NAMES.iter().position(|n| *n == "pass").unwrap();
+    let mut checked = 0;
+    for ep in r.episodes.iter().filter(|e| !matches!(e.outcome, sim::Outcome::Crashed(_))) {
+        assert!(ep.gate_errors > 0 && ep.gate_error_sum > 0.0);
+        let pass = cfg.reward.gate_pass * ep.gate_errors as f64 - lambda * ep.gate_error_sum;
+        let got = ep.reward_terms[pass_term];
+        assert!((got - pass).abs() < 1e-9, "{got} vs {pass}");
+        checked += 1;
+    }
+    assert!(checked >= 5, "the pilot should fly most of its trials: {}", r.summary());
+}
