@@ -471,6 +471,7 @@ impl Env {
                 action,
                 prev_action: &self.last_action,
                 body_rates: &if omega.iter().all(|x| x.is_finite()) { omega } else { Vector3::zeros() },
+                speed: if self.state.is_finite() { self.state.velocity.norm() } else { 0.0 },
                 passed,
                 pass_error,
                 crashed: crash.is_some(),

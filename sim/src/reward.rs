@@ -1,7 +1,10 @@
 //! The paper's reward (eq. 1 and the appendix table), term by term:
 //!
 //! r = r_prog + r_perc + r_act + r_br + r_pass + r_crash with
-//! - r_prog  = λ₁ (d_gate(t−1) − d_gate(t)) — progress towards the next gate's centre;
+//! - r_prog  = λ₁ (d_gate(t−1) − d_gate(t)) — progress towards the next gate's centre, less
+//!   λ_v · max(0, ‖v‖ − v_max) per step when a speed limit is set (λ_v = [`RewardConfig::speed_penalty`],
+//!   v_max = [`RewardConfig::speed_limit`]; off in the paper; a teacher-shaping option for a slower
+//!   teacher that keeps the vehicle's full thrust for corrections);
 //! - r_perc  = λ₂ exp(−λ_δ δ_cam⁴) — keeping the next gate near the camera's optical axis;
 //! - r_act   = −λ₃ ‖a_t − a_{t−1}‖ (L2 norm) — action smoothness;
 //! - r_br    = −λ₄ ‖ω_t‖ — body rates;
@@ -28,6 +31,10 @@ use crate::SimError;
 pub struct RewardConfig {
     /// λ₁, per metre of progress
     pub progress: f64,
+    /// v_max, m/s: speeds above it are charged `speed_penalty` (0: no limit, the paper's reward)
+    pub speed_limit: f64,
+    /// λ_v, per m/s above `speed_limit`, per step
+    pub speed_penalty: f64,
     /// λ₂
     pub perception: f64,
     /// λ_δ > 0 in exp(−λ_δ δ⁴), δ in rad (see the module docs for the paper's sign)
@@ -48,6 +55,8 @@ impl Default for RewardConfig {
     fn default() -> Self {
         Self {
             progress: 0.5,
+            speed_limit: 0.0,
+            speed_penalty: 0.0,
             perception: 0.025,
             perception_exp: 10.0,
             action_smoothness: 2e-4,
@@ -71,6 +80,8 @@ impl RewardConfig {
     pub fn validate(&self) -> Result<(), SimError> {
         let fields = [
             ("progress", self.progress),
+            ("speed_limit", self.speed_limit),
+            ("speed_penalty", self.speed_penalty),
             ("perception", self.perception),
             ("perception_exp", self.perception_exp),
             ("action_smoothness", self.action_smoothness),
@@ -144,6 +155,8 @@ pub struct RewardInputs<'a> {
     pub prev_action: &'a [f32; 4],
     /// ω_B after the step, rad/s
     pub body_rates: &'a Vector3<f64>,
+    /// ‖v‖ after the step, m/s
+    pub speed: f64,
     pub passed: bool,
     /// distance from the passed gate's centre where the path crossed its plane, m (read only when
     /// `passed`)
@@ -164,8 +177,10 @@ pub fn compute(cfg: &RewardConfig, inp: &RewardInputs) -> RewardTerms {
         })
         .sum::<f64>()
         .sqrt();
+    let over_speed =
+        if cfg.speed_limit > 0.0 { cfg.speed_penalty * (inp.speed - cfg.speed_limit).max(0.0) } else { 0.0 };
     RewardTerms {
-        progress: cfg.progress * (inp.prev_gate_distance - inp.gate_distance),
+        progress: cfg.progress * (inp.prev_gate_distance - inp.gate_distance) - over_speed,
         perception: cfg.perception * (-cfg.perception_exp * inp.camera_angle.powi(4)).exp(),
         action: -cfg.action_smoothness * action_change,
         body_rate: -cfg.body_rate * inp.body_rates.norm(),
@@ -197,6 +212,7 @@ mod tests {
             action: a,
             prev_action: pa,
             body_rates: w,
+            speed: 12.0,
             passed: false,
             pass_error: 0.3,
             crashed: false,
@@ -234,6 +250,11 @@ mod tests {
         assert_eq!(r.pass, 10.0, "the paper's reward ignores where in the opening the pass was");
         let off_centre = compute(&RewardConfig { gate_offset: 5.0, ..cfg }, &inp);
         assert!((off_centre.pass - (10.0 - 5.0 * 0.3)).abs() < 1e-12);
+        // 12 m/s against a 9 m/s limit: 3 m/s over, charged on the progress term
+        let limited = RewardConfig { speed_limit: 9.0, speed_penalty: 0.1, ..cfg };
+        assert!((compute(&limited, &inp).progress - (r.progress - 0.3)).abs() < 1e-12);
+        let under = RewardConfig { speed_limit: 15.0, ..limited };
+        assert_eq!(compute(&under, &inp).progress, r.progress);
         assert_eq!(r.action, 0.0);
         assert!((r.perception - 0.025).abs() < 1e-15, "peak at δ = 0");
         inp.passed = false;
