@@ -8,13 +8,14 @@
 //! the drone's centre must stay within inner/2 − radius = 0.6 m of it on the default gates).
 //!
 //! ```text
-//! cargo run --release -p learner --example gate_approach -- POLICY [track] [trials]
+//! cargo run --release -p learner --example gate_approach -- POLICY [track] [trials] [obs]
 //! ```
 //!
-//! A student policy (TCN) is fed corner frames with its own history; a teacher the state.
+//! A student policy (TCN) is fed frames of `obs` (corners, the default; state, corners-velocity or
+//! corners-odometry for the diagnostic students) with its own history; a teacher the state.
 
 use learner::eval::MeanActor;
-use learner::{ActorInput, StudentObs};
+use learner::{ActorInput, ObsMode, StudentObs};
 use policy::burn::tensor::Device;
 use policy::{NetConfig, Policy};
 use sim::{BatchPolicy, EnvConfig, EvalConfig, Track, VecEnv};
@@ -44,13 +45,24 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let path = args.first().ok_or("usage: gate_approach POLICY [track] [trials]")?;
     let name = args.get(1).cloned().unwrap_or_else(|| "splits".into());
     let trials: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(100);
+    let mode = match args.get(3).map_or("corners", String::as_str) {
+        "corners" => ObsMode::Corners,
+        "state" => ObsMode::State,
+        "corners-velocity" => ObsMode::CornersVelocity,
+        "corners-odometry" => ObsMode::CornersOdometry,
+        other => {
+            return Err(
+                format!("obs {other}: one of corners, state, corners-velocity, corners-odometry").into()
+            );
+        }
+    };
     let policy = Policy::from_bytes(&std::fs::read(path)?, &Device::flex())?;
     let mut env = EnvConfig { track: name.clone(), ..EnvConfig::default() };
     let input = match &policy.config().net {
         NetConfig::Tcn { tcn, .. } => {
             env.history = tcn.history;
             env.student_obs = true;
-            ActorInput::Student(StudentObs::corners())
+            ActorInput::Student(StudentObs::new(mode, None)?)
         }
         _ => ActorInput::Teacher,
     };
