@@ -119,6 +119,11 @@ impl EnvConfig {
             if ok { Ok(()) } else { Err(SimError::Invalid { key: key.into(), reason: reason.into() }) }
         };
         self.vehicle.validate()?;
+        // the reward names its keys from its own table; here they sit under `env`
+        self.reward.validate().map_err(|e| match e {
+            SimError::Invalid { key, reason } => SimError::Invalid { key: format!("env.{key}"), reason },
+            other => other,
+        })?;
         check(self.control_hz.is_finite() && self.control_hz > 0.0, "env.control_hz", "must be > 0")?;
         check(self.max_substep.is_finite() && self.max_substep > 0.0, "env.max_substep", "must be > 0")?;
         check(self.max_steps > 0, "env.max_steps", "must be > 0")?;
@@ -609,6 +614,16 @@ mod tests {
 
     fn hover_action(env: &Env) -> [f32; 4] {
         Command { collective: GRAVITY, body_rates: Vector3::zeros() }.to_action(env.vehicle())
+    }
+
+    #[test]
+    fn a_negative_reward_weight_is_refused_with_its_key() {
+        let mut cfg = EnvConfig::default();
+        cfg.reward.gate_offset = -1.0;
+        match cfg.validate() {
+            Err(SimError::Invalid { key, .. }) => assert_eq!(key, "env.reward.gate_offset"),
+            other => panic!("expected a config error, got {other:?}"),
+        }
     }
 
     #[test]
