@@ -11,8 +11,9 @@
 //! cargo run --release -p learner --example gate_approach -- POLICY [track] [trials] [obs]
 //! ```
 //!
-//! A student policy (TCN) is fed frames of `obs` (corners, the default; state, corners-velocity or
-//! corners-odometry for the diagnostic students) with its own history; a teacher the state.
+//! A student policy (TCN) is fed frames of `obs` (corners, the default; state, corners-velocity,
+//! corners-odometry or corners-imu for the diagnostic students) with its own history; a teacher the
+//! state.
 
 use learner::eval::MeanActor;
 use learner::{ActorInput, ObsMode, StudentObs};
@@ -50,10 +51,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         "state" => ObsMode::State,
         "corners-velocity" => ObsMode::CornersVelocity,
         "corners-odometry" => ObsMode::CornersOdometry,
+        "corners-imu" => ObsMode::CornersImu,
         other => {
-            return Err(
-                format!("obs {other}: one of corners, state, corners-velocity, corners-odometry").into()
-            );
+            return Err(format!(
+                "obs {other}: one of corners, state, corners-velocity, corners-odometry, corners-imu"
+            )
+            .into());
         }
     };
     let policy = Policy::from_bytes(&std::fs::read(path)?, &Device::flex())?;

@@ -33,6 +33,10 @@ pub const MOTION_DIM: usize = teacher_layout::BODY_RATES.end - teacher_layout::V
 /// Floats of the privileged attitude and motion in a `CornersOdometry` frame.
 pub const ODOMETRY_DIM: usize = teacher_layout::BODY_RATES.end - teacher_layout::ROTATION.start;
 
+/// Floats of the attitude and body rates in a `CornersImu` frame.
+pub const IMU_DIM: usize = (teacher_layout::ROTATION.end - teacher_layout::ROTATION.start)
+    + (teacher_layout::BODY_RATES.end - teacher_layout::BODY_RATES.start);
+
 /// What one student frame holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -60,6 +64,12 @@ pub enum ObsMode {
     /// and body rates (12 floats): a diagnostic that leaves only where the drone is relative to
     /// the gates to infer from the corners. In-process only.
     CornersOdometry,
+    /// Corners followed by the attitude (the rotation's first two columns) and body rates (9
+    /// floats): what a flight controller's IMU gives on board (gyro rates, and the attitude its
+    /// filter keeps), so the student infers only its velocity and position from the camera. Not
+    /// the paper's vision-only input (a variant). Here the values are the simulator's, without
+    /// IMU noise or drift. In-process only.
+    CornersImu,
 }
 
 impl ObsMode {
@@ -78,24 +88,30 @@ impl ObsMode {
             | ObsMode::Both
             | ObsMode::CornersAction
             | ObsMode::CornersVelocity
-            | ObsMode::CornersOdometry => -1.0,
+            | ObsMode::CornersOdometry
+            | ObsMode::CornersImu => -1.0,
         }
     }
 
-    /// The slice of the privileged state a corner frame carries after its corners: the
-    /// `CornersAction` ablation and the `CornersVelocity` / `CornersOdometry` diagnostics.
-    pub fn appended_state(self) -> Option<std::ops::Range<usize>> {
+    /// The slices of the privileged state a corner frame carries after its corners, in order:
+    /// the `CornersAction` ablation, the `CornersImu` variant and the `CornersVelocity` /
+    /// `CornersOdometry` diagnostics. Empty for the other modes.
+    pub fn appended_state(self) -> &'static [std::ops::Range<usize>] {
+        const MOTION: std::ops::Range<usize> = teacher_layout::VELOCITY.start..teacher_layout::BODY_RATES.end;
+        const ODOMETRY: std::ops::Range<usize> =
+            teacher_layout::ROTATION.start..teacher_layout::BODY_RATES.end;
         match self {
-            ObsMode::CornersAction => Some(teacher_layout::LAST_ACTION),
-            ObsMode::CornersVelocity => Some(teacher_layout::VELOCITY.start..teacher_layout::BODY_RATES.end),
-            ObsMode::CornersOdometry => Some(teacher_layout::ROTATION.start..teacher_layout::BODY_RATES.end),
-            ObsMode::Corners | ObsMode::Pixels | ObsMode::Both | ObsMode::State => None,
+            ObsMode::CornersAction => &[teacher_layout::LAST_ACTION],
+            ObsMode::CornersVelocity => &[MOTION],
+            ObsMode::CornersOdometry => &[ODOMETRY],
+            ObsMode::CornersImu => &[teacher_layout::ROTATION, teacher_layout::BODY_RATES],
+            ObsMode::Corners | ObsMode::Pixels | ObsMode::Both | ObsMode::State => &[],
         }
     }
 
     /// Floats a frame carries after its corners ([`appended_state`](Self::appended_state)).
     pub fn appended_len(self) -> usize {
-        self.appended_state().map_or(0, |r| r.len())
+        self.appended_state().iter().map(|r| r.len()).sum()
     }
 }
 
@@ -198,9 +214,10 @@ impl StudentObs {
             ObsMode::Pixels => embed,
             ObsMode::Both => env.corner_dim() + embed,
             ObsMode::State => TEACHER_OBS_DIM,
-            ObsMode::CornersAction | ObsMode::CornersVelocity | ObsMode::CornersOdometry => {
-                env.corner_dim() + self.mode.appended_len()
-            }
+            ObsMode::CornersAction
+            | ObsMode::CornersVelocity
+            | ObsMode::CornersOdometry
+            | ObsMode::CornersImu => env.corner_dim() + self.mode.appended_len(),
         }
     }
 
@@ -338,9 +355,9 @@ impl Observer {
 
     /// `all_fresh`: every env starts a window; otherwise those `venv` reports as just ended.
     fn refresh(&mut self, venv: &VecEnv, all_fresh: bool) -> Result<(), LearnerError> {
-        let extra = match &self.input {
+        let extra: &[std::ops::Range<usize>] = match &self.input {
             ActorInput::Student(s) => s.mode().appended_state(),
-            ActorInput::Teacher => None,
+            ActorInput::Teacher => &[],
         };
         let Some(own) = self.own.as_mut() else { return Ok(()) };
         let (f, h, pad) = (self.frame_dim, self.history, self.pad);
@@ -358,13 +375,17 @@ impl Observer {
                     frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
                 }
             }
-            None if let Some(extra) = extra => {
+            None if !extra.is_empty() => {
                 let (corners, state) = (venv.corner_frames(), venv.teacher_obs());
-                let c = f - extra.len();
+                let c = f - extra.iter().map(|r| r.len()).sum::<usize>();
                 for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
                     frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
                     let s = &state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM];
-                    frame[c..].copy_from_slice(&s[extra.clone()]);
+                    let mut at = c;
+                    for r in extra {
+                        frame[at..at + r.len()].copy_from_slice(&s[r.clone()]);
+                        at += r.len();
+                    }
                 }
             }
             None => own.frames.copy_from_slice(venv.teacher_obs()),
@@ -558,6 +579,19 @@ mod tests {
             &o.frames(&venv)[38..f],
             &state[teacher_layout::VELOCITY.start..teacher_layout::BODY_RATES.end]
         );
+        // the IMU frame skips the velocity between the attitude and the rates
+        let obs = StudentObs::new(ObsMode::CornersImu, None).unwrap();
+        let f = env.corner_dim() + IMU_DIM;
+        assert_eq!((IMU_DIM, obs.streams(&env)), (9, vec![f]));
+        let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+        o.begin(&venv).unwrap();
+        assert_eq!(o.frames(&venv).len(), 2 * f);
+        let state = &venv.teacher_obs()[TEACHER_OBS_DIM..2 * TEACHER_OBS_DIM];
+        let frame = &o.frames(&venv)[f..];
+        assert_eq!(&frame[..32], &venv.corner_frames()[32..64]);
+        assert_eq!(&frame[32..38], &state[teacher_layout::ROTATION]);
+        assert_eq!(&frame[38..], &state[teacher_layout::BODY_RATES]);
+        assert!(frame[38..].iter().any(|&x| x != 0.0), "the drone turns after three steps");
     }
 
     #[test]

@@ -71,6 +71,9 @@ pub enum ObsArg {
     /// corners and the privileged attitude, velocity and body rates in one TCN stream (a
     /// diagnostic: what is left when only the position relative to the gates must be inferred)
     CornersOdometry,
+    /// corners, the attitude and the body rates in one TCN stream (a variant, not the paper's
+    /// input: what an on-board IMU adds to the camera)
+    CornersImu,
 }
 
 impl From<ObsArg> for ObsMode {
@@ -83,6 +86,7 @@ impl From<ObsArg> for ObsMode {
             ObsArg::CornersAction => ObsMode::CornersAction,
             ObsArg::CornersVelocity => ObsMode::CornersVelocity,
             ObsArg::CornersOdometry => ObsMode::CornersOdometry,
+            ObsArg::CornersImu => ObsMode::CornersImu,
         }
     }
 }

@@ -229,7 +229,10 @@ impl PipelineConfig {
             ObsMode::Pixels => vec![embed],
             ObsMode::Both => vec![corners, embed],
             ObsMode::State => vec![sim::TEACHER_OBS_DIM],
-            m @ (ObsMode::CornersAction | ObsMode::CornersVelocity | ObsMode::CornersOdometry) => {
+            m @ (ObsMode::CornersAction
+            | ObsMode::CornersVelocity
+            | ObsMode::CornersOdometry
+            | ObsMode::CornersImu) => {
                 vec![corners + m.appended_len()]
             }
         }
