@@ -173,6 +173,15 @@ fn train_teacher_writes_a_run_directory() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // a well-formed value the env refuses (a negative reward weight) is a config error too
+    let text = std::fs::read_to_string(&path).unwrap();
+    let negative = text.replace("gate_offset = 0.0", "gate_offset = -1.0");
+    assert_ne!(negative, text, "the fixture must carry the reward table");
+    std::fs::write(&bad, negative).unwrap();
+    let out = bootfly(&["train", "teacher", "--config", bad.to_str().unwrap(), "--out", o]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("env.reward.gate_offset"), "{stderr}");
     // `bootfly train` without the subcommand still needs its run config.
     assert_eq!(bootfly(&["train"]).status.code(), Some(2));
     let _ = std::fs::remove_dir_all(&dir);

@@ -12,8 +12,9 @@ pub enum LearnerError {
     Batch(String),
     #[error(transparent)]
     Policy(#[from] PolicyError),
+    /// A simulator or environment error; keeps the sim's offending config key, if any.
     #[error("simulator: {0}")]
-    Sim(String),
+    Sim(#[from] sim::SimError),
     #[error("rollout source: {0}")]
     Source(String),
     #[error("checkpoint {path}: {reason}")]

@@ -76,6 +76,5 @@ pub fn evaluate_policy_recorded(
         });
     }
     let mut actor = MeanActor::new(policy, input);
-    sim::evaluate_recorded(&cfg, track, eval, &mut actor, record)
-        .map_err(|e| LearnerError::Sim(e.to_string()))
+    sim::evaluate_recorded(&cfg, track, eval, &mut actor, record).map_err(LearnerError::from)
 }

@@ -307,8 +307,8 @@ impl Observer {
             frame_dim = s.frame_dim(cfg);
             pad = s.mode().pad();
             if let Some(cam) = s.camera() {
-                let renderer = Renderer::new(cam.render(), &venv.shared().camera)
-                    .map_err(|e| LearnerError::Sim(e.to_string()))?;
+                let renderer =
+                    Renderer::new(cam.render(), &venv.shared().camera).map_err(LearnerError::from)?;
                 let frame_len = renderer.frame_len();
                 pixels = Some(Box::new(PixelState {
                     renderer,
@@ -355,10 +355,11 @@ impl Observer {
 
     /// `all_fresh`: every env starts a window; otherwise those `venv` reports as just ended.
     fn refresh(&mut self, venv: &VecEnv, all_fresh: bool) -> Result<(), LearnerError> {
-        let extra: &[std::ops::Range<usize>] = match &self.input {
-            ActorInput::Student(s) => s.mode().appended_state(),
-            ActorInput::Teacher => &[],
+        let mode = match &self.input {
+            ActorInput::Student(s) => Some(s.mode()),
+            ActorInput::Teacher => None,
         };
+        let extra = mode.map_or(&[][..], ObsMode::appended_state);
         let Some(own) = self.own.as_mut() else { return Ok(()) };
         let (f, h, pad) = (self.frame_dim, self.history, self.pad);
         match self.pixels.as_deref_mut() {
@@ -377,7 +378,7 @@ impl Observer {
             }
             None if !extra.is_empty() => {
                 let (corners, state) = (venv.corner_frames(), venv.teacher_obs());
-                let c = f - extra.iter().map(|r| r.len()).sum::<usize>();
+                let c = f - mode.map_or(0, ObsMode::appended_len);
                 for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
                     frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
                     let s = &state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM];

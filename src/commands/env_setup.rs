@@ -14,10 +14,12 @@ pub(super) fn read(path: &Path, key: &str) -> Result<String, ConfigError> {
         .map_err(|e| ConfigError::new(key, format!("cannot read {}: {e}", path.display())))
 }
 
-/// A learner error for the CLI: configuration errors exit 64 naming their key, others stay errors.
+/// A learner error for the CLI: configuration errors (the learner's own and the sim's) exit 64 naming
+/// their key, others stay errors.
 pub(super) fn config_error(e: LearnerError) -> anyhow::Error {
     match e {
         LearnerError::Config { key, reason } => ConfigError::new(key, reason).into(),
+        LearnerError::Sim(e) if e.key().is_some() => ConfigError::from(e).into(),
         other => anyhow::Error::new(other),
     }
 }

@@ -51,8 +51,6 @@ pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
     if let Some(p) = a.init_policy {
         cfg.init_policy = Some(p);
     }
-    // the env's own check first: it names the offending key (exit 64), the teacher's would not
-    cfg.env.validate().map_err(crate::config_error::ConfigError::from)?;
     cfg.validate().map_err(config_error)?;
     let out = a.out.unwrap_or_else(|| PathBuf::from(format!("runs/teacher-{}", cfg.env.track)));
     let ckpt = out.join("checkpoint");

@@ -138,7 +138,6 @@ pub fn render_frames(
     threads: usize,
 ) -> Result<FrameSet, LearnerError> {
     views.validate()?;
-    let sim_err = |e: sim::SimError| LearnerError::Sim(e.to_string());
     let cfg = EnvConfig {
         start_cube: views.start_cube,
         max_steps: views.max_steps,
@@ -146,8 +145,8 @@ pub fn render_frames(
         student_obs: false,
         ..env.clone()
     };
-    let mut venv = VecEnv::with_track(&cfg, track.clone(), views.num_envs, seed).map_err(sim_err)?;
-    let renderer = Renderer::new(render, &venv.shared().camera).map_err(sim_err)?;
+    let mut venv = VecEnv::with_track(&cfg, track.clone(), views.num_envs, seed)?;
+    let renderer = Renderer::new(render, &venv.shared().camera)?;
     let pilot = ScriptedPilot::default();
     let mut rng = Rng::derive(seed, 0xe2c0_0001);
     let e = views.num_envs;
