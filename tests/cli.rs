@@ -31,6 +31,12 @@ fn eval_flies_a_trained_teacher() {
     let missing = bootfly(&["eval", "--policy", "/nonexistent/policy.bin", "--trials", "1"]);
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/policy.bin"));
+    // the teacher reads the true state: the shipped IMU model would not reach it, so it is refused
+    let imu = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/env/imu-noise.toml");
+    let out = bootfly(&["eval", "--policy", teacher, "--env-config", imu, "--trials", "1"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("env.imu_noise"), "{stderr}");
 }
 
 #[test]

@@ -109,6 +109,15 @@ impl ObsMode {
         }
     }
 
+    /// Whether a frame carries the attitude or body rates: the values `env.imu_noise` corrupts.
+    pub fn reads_imu(self) -> bool {
+        let overlaps =
+            |a: &std::ops::Range<usize>, b: &std::ops::Range<usize>| a.start < b.end && b.start < a.end;
+        self.appended_state()
+            .iter()
+            .any(|r| overlaps(r, &teacher_layout::ROTATION) || overlaps(r, &teacher_layout::BODY_RATES))
+    }
+
     /// Floats a frame carries after its corners ([`appended_state`](Self::appended_state)).
     pub fn appended_len(self) -> usize {
         self.appended_state().iter().map(|r| r.len()).sum()
@@ -379,9 +388,17 @@ impl Observer {
             None if !extra.is_empty() => {
                 let (corners, state) = (venv.corner_frames(), venv.teacher_obs());
                 let c = f - mode.map_or(0, ObsMode::appended_len);
+                let imu_noise = venv.shared().cfg.imu_noise.is_on();
+                let mut sensed = [0.0f32; TEACHER_OBS_DIM];
                 for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
                     frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
-                    let s = &state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM];
+                    let mut s = &state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM];
+                    if imu_noise {
+                        // the student reads its IMU; the teacher's and critic's state stays exact
+                        sensed.copy_from_slice(s);
+                        venv.envs()[i].sense_imu(&mut sensed);
+                        s = &sensed;
+                    }
                     let mut at = c;
                     for r in extra {
                         frame[at..at + r.len()].copy_from_slice(&s[r.clone()]);
@@ -593,6 +610,37 @@ mod tests {
         assert_eq!(&frame[32..38], &state[teacher_layout::ROTATION]);
         assert_eq!(&frame[38..], &state[teacher_layout::BODY_RATES]);
         assert!(frame[38..].iter().any(|&x| x != 0.0), "the drone turns after three steps");
+    }
+
+    #[test]
+    fn imu_noise_reaches_the_student_frame_and_not_the_privileged_state() {
+        let clean = EnvConfig { student_obs: true, history: 2, ..EnvConfig::default() };
+        let imu_noise =
+            sim::ImuNoise { attitude_deg: 2.0, gyro_bias: 0.05, gyro: 0.02, ..Default::default() };
+        let noisy = EnvConfig { imu_noise, ..clean.clone() };
+        let f = clean.corner_dim() + IMU_DIM;
+        let run = |env: &EnvConfig| {
+            let obs = StudentObs::new(ObsMode::CornersImu, None).unwrap();
+            let mut venv = VecEnv::new(env, 2, 3).unwrap();
+            let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+            o.begin(&venv).unwrap();
+            for _ in 0..3 {
+                venv.step(&[0.5, -0.25, 0.125, -1.0, 0.2, 0.1, -0.3, 0.4]);
+                o.advance(&venv).unwrap();
+            }
+            (o.frames(&venv).to_vec(), venv.teacher_obs().to_vec())
+        };
+        let ((clean_frames, clean_state), (noisy_frames, noisy_state)) = (run(&clean), run(&noisy));
+        assert_eq!(clean_state, noisy_state, "the teacher and the critic read the true state");
+        for i in 0..2 {
+            let (c, n) = (&clean_frames[i * f..(i + 1) * f], &noisy_frames[i * f..(i + 1) * f]);
+            assert_eq!(c[..32], n[..32], "env {i}: the camera is not the IMU");
+            let rates = |x: &[f32]| x[38..].to_vec();
+            let moved = rates(c).iter().zip(rates(n)).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+            assert!(moved > 1e-4 && moved < 0.5, "env {i}: body rates moved by {moved}");
+            assert!(c[32..38].iter().zip(&n[32..38]).any(|(a, b)| a != b), "env {i}: attitude");
+        }
+        assert_eq!(run(&noisy).0, noisy_frames, "the IMU error is seeded");
     }
 
     #[test]

@@ -14,6 +14,7 @@ use crate::aero::AeroModel;
 use crate::camera::{Camera, CameraConfig};
 use crate::controller::{self, Command};
 use crate::dynamics::QuadState;
+use crate::imu_noise::{self, ImuError, ImuNoise};
 use crate::obs_noise::{self, ObsError, ObsNoise};
 use crate::observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
 use crate::randomization::RandomizationConfig;
@@ -53,6 +54,9 @@ pub struct EnvConfig {
     /// Training-time error of the privileged observation (off by default; see [`ObsNoise`]).
     /// Teachers train with it to keep the margin an imprecise state estimate needs.
     pub obs_noise: ObsNoise,
+    /// The on-board IMU's errors in the attitude and body rates a student frame reads (off by
+    /// default; see [`ImuNoise`]). A sensor model: evaluation keeps it.
+    pub imu_noise: ImuNoise,
     /// policy rate, Hz
     pub control_hz: f64,
     /// longest physics sub-step, s; the number of RK4 sub-steps is ceil(1/(control_hz·max_substep))
@@ -83,6 +87,7 @@ impl Default for EnvConfig {
             disturbances: Disturbances::default(),
             action_noise: ActionNoise::default(),
             obs_noise: ObsNoise::default(),
+            imu_noise: ImuNoise::default(),
             control_hz: 60.0,
             max_substep: 0.002,
             max_steps: 3000,
@@ -138,6 +143,7 @@ impl EnvConfig {
         self.randomization.validate()?;
         self.action_noise.validate()?;
         self.obs_noise.validate()?;
+        self.imu_noise.validate()?;
         Camera::new(&self.camera)?;
         Ok(())
     }
@@ -268,12 +274,18 @@ pub struct Env {
     obs_noise_rng: Rng,
     /// The error of the privileged observation (zero while `obs_noise` is off).
     obs_error: ObsError,
+    /// Its own stream too.
+    imu_noise_rng: Rng,
+    /// The IMU's error (zero while `imu_noise` is off).
+    imu_error: ImuError,
 }
 
 /// Decorrelates the actuation-noise stream from the env's main one.
 const NOISE_STREAM: u64 = 0xA11C_E5EE_D000_0001;
 /// Decorrelates the observation-error stream from the others.
 const OBS_NOISE_STREAM: u64 = 0x0B5E_E5EE_D000_0002;
+/// Decorrelates the IMU-error stream from the others.
+const IMU_NOISE_STREAM: u64 = 0x1B0E_E5EE_D000_0003;
 
 impl Env {
     pub fn new(shared: &EnvShared, index: usize, seed: u64) -> Self {
@@ -299,6 +311,8 @@ impl Env {
             noise: [0.0; 4],
             obs_noise_rng: Rng::derive(seed ^ OBS_NOISE_STREAM, index as u64),
             obs_error: [0.0; 9],
+            imu_noise_rng: Rng::derive(seed ^ IMU_NOISE_STREAM, index as u64),
+            imu_error: [0.0; 9],
         };
         env.reset(shared);
         env
@@ -336,6 +350,9 @@ impl Env {
         }
         if cfg.obs_noise.is_on() {
             self.obs_error = cfg.obs_noise.initial(&mut self.obs_noise_rng);
+        }
+        if cfg.imu_noise.is_on() {
+            self.imu_error = cfg.imu_noise.initial(&mut self.imu_noise_rng);
         }
         if let Some(h) = &mut self.history {
             h.reset();
@@ -400,6 +417,9 @@ impl Env {
         }
         if cfg.obs_noise.is_on() {
             cfg.obs_noise.advance(&mut self.obs_error, shared.dt, &mut self.obs_noise_rng);
+        }
+        if cfg.imu_noise.is_on() {
+            cfg.imu_noise.advance(&mut self.imu_error, shared.dt, &mut self.imu_noise_rng);
         }
         let p0 = self.state.position;
         let d = &cfg.disturbances;
@@ -556,6 +576,15 @@ impl Env {
         );
         if self.obs_error != [0.0; 9] {
             obs_noise::perturb(out, &self.obs_error);
+        }
+    }
+
+    /// Turns a privileged observation of this env's current state into what its IMU reports: the
+    /// attitude and body rates gain the configured IMU error, the rest stays. Identity while
+    /// `imu_noise` is off.
+    pub fn sense_imu(&self, obs: &mut [f32]) {
+        if self.imu_error != [0.0; 9] {
+            imu_noise::perturb(obs, &self.imu_error);
         }
     }
 

@@ -15,6 +15,7 @@ pub mod controller;
 pub mod dynamics;
 pub mod env;
 pub mod eval;
+pub mod imu_noise;
 pub mod obs_noise;
 pub mod observation;
 pub mod pilot;
@@ -37,6 +38,7 @@ pub use eval::{
     BatchPolicy, EvalConfig, EvalReport, Flight, GateRecord, crash_cause_columns, eval_env_config, evaluate,
     evaluate_recorded, gate_records,
 };
+pub use imu_noise::ImuNoise;
 pub use obs_noise::ObsNoise;
 pub use observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
 pub use pilot::ScriptedPilot;

@@ -95,7 +95,12 @@ pub fn perturb(obs: &mut [f32], err: &ObsError) {
             obs[at::GATE_CORNERS.start + 3 * corner + k] -= err[k] as f32;
         }
     }
-    let t = [err[3], err[4], err[5]];
+    turn_rotation_columns(obs, [err[3], err[4], err[5]]);
+}
+
+/// Turns both rotation columns of a privileged observation by the small rotation `t` (rad):
+/// c ← c + t × c, first order.
+pub(crate) fn turn_rotation_columns(obs: &mut [f32], t: [f64; 3]) {
     for col in 0..2 {
         let c0 = at::ROTATION.start + 3 * col;
         let c = [obs[c0] as f64, obs[c0 + 1] as f64, obs[c0 + 2] as f64];

@@ -36,6 +36,15 @@ fn policy_input(
     Ok(ActorInput::Student(obs))
 }
 
+/// IMU noise only reaches a student whose frames read the IMU (`--obs corners-imu` and the
+/// odometry diagnostics); anything else would fly as if it were off.
+fn refuse_imu_noise() -> ConfigError {
+    ConfigError::new(
+        "env.imu_noise",
+        "only a student whose frames read the IMU (e.g. --obs corners-imu) senses it",
+    )
+}
+
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let (mut env_cfg, track) = resolve_env(&a.env)?;
     let eval = EvalConfig {
@@ -61,9 +70,16 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             }
             println!("action    deterministic = {:?}", policy.config().deterministic);
             let input = policy_input(&policy, a.obs.into(), a.encoder.as_deref(), &mut env_cfg)?;
+            let reads_imu = matches!(&input, ActorInput::Student(s) if s.mode().reads_imu());
+            if env_cfg.imu_noise.is_on() && !reads_imu {
+                return Err(refuse_imu_noise().into());
+            }
             evaluate_policy(&policy, input, &env_cfg, track.clone(), &eval)?
         }
         (None, PilotKind::Scripted) => {
+            if env_cfg.imu_noise.is_on() {
+                return Err(refuse_imu_noise().into());
+            }
             let pilot = ScriptedPilot::default();
             sim::evaluate(&env_cfg, track.clone(), &eval, &mut |v: &VecEnv, out: &mut [f32]| {
                 pilot.act_batch(v, out)

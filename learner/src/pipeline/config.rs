@@ -261,7 +261,13 @@ impl PipelineConfig {
         if self.history == 0 {
             return bad("history", "must be ≥ 1".into());
         }
-        self.env.validate().map_err(|e| LearnerError::Config { key: "env", reason: e.to_string() })?;
+        self.env.validate()?;
+        if self.env.imu_noise.is_on() && !self.obs.reads_imu() {
+            return bad(
+                "env.imu_noise",
+                format!("{:?} frames carry no attitude or body rates for it to corrupt", self.obs),
+            );
+        }
         if self.env.obs_noise.is_on() {
             // Teacher labels and the asymmetric critic need the true privileged state.
             return bad(
@@ -418,6 +424,14 @@ mod tests {
         assert!(c.validate().is_ok());
         c.env.obs_noise = noise;
         assert!(matches!(c.validate(), Err(LearnerError::Config { key: "env.obs_noise", .. })));
+        // IMU noise needs a frame that reads the IMU.
+        let mut c = PipelineConfig::quick(Method::Dagger, "splits");
+        c.env.imu_noise = sim::ImuNoise { gyro: 0.02, ..sim::ImuNoise::default() };
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "env.imu_noise", .. })));
+        c.set_obs(ObsMode::CornersImu);
+        assert!(c.validate().is_ok());
+        c.env.imu_noise.gyro = f64::NAN;
+        assert!(matches!(c.validate(), Err(LearnerError::Sim(e)) if e.key() == Some("env.imu_noise.gyro")));
         // An ensemble student trains without the auxiliary loss (it reads one embedding).
         let mut c = PipelineConfig::quick(Method::Dagger, "splits");
         c.student.ensemble = 3;

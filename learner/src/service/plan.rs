@@ -134,6 +134,12 @@ impl ServicePlan {
                     "student phases need the true state: use teacher.obs_noise".into(),
                 );
             }
+            if env.imu_noise.is_on() {
+                return bad(
+                    "teacher.env.imu_noise",
+                    "remote actors send corner or embedding frames, which carry no IMU readings".into(),
+                );
+            }
             let want = self.student_obs()?.window_dim(&env);
             if self.student.obs_dim() != want {
                 return bad(
