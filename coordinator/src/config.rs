@@ -174,6 +174,10 @@ impl RunConfig {
                 };
                 bad(&key, reason)
             }
+            // the env's own keys (`env.reward.…`) sit under the teacher's table, whose env every phase runs
+            learner::LearnerError::Sim(e) if e.key().is_some_and(|k| k.starts_with("env.")) => {
+                bad(&format!("teacher.{}", e.key().unwrap_or_default()), e.to_string())
+            }
             other => bad(section, other.to_string()),
         };
         if self.plan.teacher_path.is_none() {
@@ -244,5 +248,7 @@ mod tests {
         let e = RunConfig::from_toml("[teacher]\nnum_envs = 8\nrollout_steps = 8\ntotal_steps = 100\n")
             .unwrap_err();
         assert!(e.to_string().contains("teacher.total_steps"), "{e}");
+        let e = RunConfig::from_toml("[teacher.env.reward]\ngate_offset = -1.0\n").unwrap_err();
+        assert!(e.to_string().contains("`teacher.env.reward.gate_offset`"), "{e}");
     }
 }
