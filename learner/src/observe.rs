@@ -316,8 +316,7 @@ impl Observer {
             frame_dim = s.frame_dim(cfg);
             pad = s.mode().pad();
             if let Some(cam) = s.camera() {
-                let renderer =
-                    Renderer::new(cam.render(), &venv.shared().camera).map_err(LearnerError::from)?;
+                let renderer = Renderer::new(cam.render(), &venv.shared().camera)?;
                 let frame_len = renderer.frame_len();
                 pixels = Some(Box::new(PixelState {
                     renderer,

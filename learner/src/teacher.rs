@@ -103,7 +103,7 @@ fn teacher_ppo<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PpoConfig, D::E
 
 impl TeacherConfig {
     pub fn validate(&self) -> Result<(), LearnerError> {
-        self.env.validate().map_err(LearnerError::from)?;
+        self.env.validate()?;
         self.action_noise
             .validate()
             .map_err(|e| LearnerError::Config { key: "teacher.action_noise", reason: e.to_string() })?;
@@ -275,7 +275,7 @@ fn new_learner(cfg: &TeacherConfig, device: &Device) -> Result<PpoLearner, Learn
 /// Train a teacher on `cfg.env.track` until `cfg.total_steps` env steps.
 pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherOutcome, LearnerError> {
     cfg.validate()?;
-    let track = Track::builtin(&cfg.env.track).map_err(LearnerError::from)?;
+    let track = Track::builtin(&cfg.env.track)?;
     let mut env_cfg = cfg.env.clone();
     env_cfg.student_obs = false;
     env_cfg.action_noise = ActionNoise::default();
@@ -300,8 +300,7 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
     // A resumed run's envs restart from fresh episodes: episode state is not checkpointed (the
     // seed is shifted so it does not replay the first run's starts).
     let env_seed = cfg.seed.wrapping_add(state.iteration.wrapping_mul(0x9E37_79B9));
-    let venv =
-        VecEnv::with_track(&train_env, track.clone(), cfg.num_envs, env_seed).map_err(LearnerError::from)?;
+    let venv = VecEnv::with_track(&train_env, track.clone(), cfg.num_envs, env_seed)?;
     let mut source = VecEnvSource::new(venv, cfg.rollout_steps, ActorInput::Teacher, cfg.seed)?;
     if opts.resume.is_some() {
         source.set_rng_state(state.source_rng);

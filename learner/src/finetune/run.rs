@@ -131,8 +131,7 @@ fn source_for_segment(
     rng: Option<[u64; 4]>,
 ) -> Result<VecEnvSource, LearnerError> {
     let env_seed = Rng::derive(s.seed, 0x5e6_0000 + segment).next_u64();
-    let venv =
-        VecEnv::with_track(s.env, s.track.clone(), s.cfg.num_envs, env_seed).map_err(LearnerError::from)?;
+    let venv = VecEnv::with_track(s.env, s.track.clone(), s.cfg.num_envs, env_seed)?;
     let mut src = VecEnvSource::new(venv, s.cfg.rollout_steps, ActorInput::Student(s.obs.clone()), s.seed)?;
     if let Some(r) = rng {
         src.set_rng_state(r);

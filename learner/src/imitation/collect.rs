@@ -97,9 +97,7 @@ pub fn collect(
         });
     }
     let n = spec.num_envs;
-    let mut venv = VecEnv::with_track(env, spec.track.clone(), n, spec.env_seed)
-        .map_err(LearnerError::from)?
-        .frames_only();
+    let mut venv = VecEnv::with_track(env, spec.track.clone(), n, spec.env_seed)?.frames_only();
     let mut observer = Observer::new(&ActorInput::Student(spec.obs.clone()), &venv)?;
     observer.begin(&venv)?;
     let total = n * spec.steps_per_env;

@@ -442,7 +442,7 @@ pub fn run_pipeline(
     let mut rows = Vec::new();
     if let Some(t) = &teacher {
         let env = EnvConfig { student_obs: false, ..cfg.env.clone() };
-        let r = sim::evaluate(&env, track.clone(), &cfg.eval, &mut &*t).map_err(LearnerError::from)?;
+        let r = sim::evaluate(&env, track.clone(), &cfg.eval, &mut &*t)?;
         let name = if matches!(t, Expert::Scripted(_)) { "teacher (scripted pilot)" } else { "teacher" };
         rows.push(EvalRow::new(name, &r));
     }

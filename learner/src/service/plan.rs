@@ -304,7 +304,7 @@ fn il_phase(
         let progress = w.progress.clone();
         let mut forward = |line: &MetricsLine| progress.push_metrics(to_record(line, v1::Phase::Il));
         let mut metrics = MetricsSink::new(Some(&metrics_path), Some(&mut forward))?;
-        let track = Track::builtin(&env.track).map_err(LearnerError::from)?;
+        let track = Track::builtin(&env.track)?;
         let expert = Expert::Learned(Box::new(teacher.clone()));
         let mut rounds = GrpcRounds {
             sink: w.sink.clone(),
