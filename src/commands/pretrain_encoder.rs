@@ -78,6 +78,9 @@ pub fn run(a: PretrainEncoderArgs) -> anyhow::Result<()> {
         "held-out baseline (predict the mean) {:.5}; rendering {:.1} s, training {:.1} s",
         r.heldout_baseline, r.render_seconds, r.train_seconds
     );
+    for g in &r.heldout_groups {
+        println!("  {:<10} held-out mse {:.5}  (mean baseline {:.5})", g.name, g.heldout, g.baseline);
+    }
     let bytes = out.encoder.to_bytes()?;
     std::fs::write(&a.out, &bytes).with_context(|| format!("writing {}", a.out.display()))?;
     let report_path = a.out.with_extension("json");

@@ -4,15 +4,20 @@
 //! Views vary three ways: every environment starts anywhere in a `start_cube` around the track's
 //! start (episodes are kept short so starts recur), the pilot's actions get Gaussian noise (the
 //! flights wobble, so attitudes and offsets from the racing line vary), and each recorded frame's
-//! viewpoint is displaced by a random offset before rendering (the targets use the displaced pose
-//! too, so labels stay exact).
+//! viewpoint is displaced by a random offset and turned by a random small rotation before rendering
+//! (the targets use the perturbed pose too, so labels stay exact; the rotation widens the range of
+//! attitudes beyond the pilot's, toward the racing teacher's).
 //!
 //! Targets (all noise-free, from `sim`'s camera and gates):
 //! - for the next `gates_ahead` gates, the four inner corners projected by the corner camera, in
 //!   the gate's own corner order, normalised to [0, 1] — (−1, −1) where a corner is behind the
 //!   camera or outside the image (the student's corner convention);
-//! - the next gate's centre in the body frame, /10 m, and its normal in the body frame.
+//! - the next gate's centre in the body frame, /10 m, and its normal in the body frame;
+//! - with `up_target`, the world's up direction in the body frame: roll and pitch, which a frame
+//!   shows through its horizon whether or not a gate is in view (the corner students' runs found
+//!   the attitude to be what they miss most, and the gate's normal leaves the roll about it free).
 
+use nalgebra::{UnitQuaternion, Vector3};
 use policy::encoder::InputNorm;
 use sim::{
     EnvConfig, Gate, QuadState, RenderConfig, RenderScratch, Renderer, Rng, ScriptedPilot, Track, VecEnv,
@@ -36,8 +41,12 @@ pub struct ViewSampling {
     pub action_noise: f64,
     /// std of the viewpoint displacement per axis, m
     pub position_jitter: f64,
+    /// std of the viewpoint's extra rotation (a rotation vector in the body frame) per axis, rad
+    pub attitude_jitter: f64,
     /// gates ahead whose corners are targets
     pub gates_ahead: usize,
+    /// also regress the world's up direction in the body frame (3 floats)
+    pub up_target: bool,
 }
 
 impl Default for ViewSampling {
@@ -49,7 +58,9 @@ impl Default for ViewSampling {
             max_steps: 400,
             action_noise: 0.15,
             position_jitter: 0.25,
+            attitude_jitter: 0.2,
             gates_ahead: 2,
+            up_target: true,
         }
     }
 }
@@ -57,7 +68,17 @@ impl Default for ViewSampling {
 impl ViewSampling {
     /// Floats per target row.
     pub fn target_dim(&self) -> usize {
-        8 * self.gates_ahead + 6
+        self.target_groups().last().map_or(0, |(_, r)| r.end)
+    }
+
+    /// The target row's parts, named, in order.
+    pub fn target_groups(&self) -> Vec<(&'static str, std::ops::Range<usize>)> {
+        let c = 8 * self.gates_ahead;
+        let mut g = vec![("corners", 0..c), ("gate_pose", c..c + 6)];
+        if self.up_target {
+            g.push(("up", c + 6..c + 9));
+        }
+        g
     }
 
     pub fn validate(&self) -> Result<(), LearnerError> {
@@ -78,6 +99,7 @@ impl ViewSampling {
             ("pretrain.views.start_cube", self.start_cube),
             ("pretrain.views.action_noise", self.action_noise),
             ("pretrain.views.position_jitter", self.position_jitter),
+            ("pretrain.views.attitude_jitter", self.attitude_jitter),
         ] {
             if !(x.is_finite() && x >= 0.0) {
                 return bad(key, "must be finite and ≥ 0");
@@ -122,6 +144,8 @@ impl FrameSet {
 /// One recorded viewpoint: where the camera was and what it was racing toward.
 struct View {
     position: [f64; 3],
+    /// extra rotation of the viewpoint, a rotation vector in the body frame, rad
+    turn: [f64; 3],
     env: usize,
     next_gate: usize,
 }
@@ -170,18 +194,19 @@ pub fn render_frames(
             for (i, env) in venv.envs().iter().enumerate().take(n - done) {
                 let p = env.state().position;
                 let j = views.position_jitter;
-                chunk.push(View {
-                    position: [p.x + j * rng.normal(), p.y + j * rng.normal(), p.z + j * rng.normal()],
-                    env: i,
-                    next_gate: env.next_gate(),
-                });
+                let position = [p.x + j * rng.normal(), p.y + j * rng.normal(), p.z + j * rng.normal()];
+                // No draws without a rotation, so `attitude_jitter = 0` reproduces older datasets.
+                let a = views.attitude_jitter;
+                let turn =
+                    if a > 0.0 { [a * rng.normal(), a * rng.normal(), a * rng.normal()] } else { [0.0; 3] };
+                chunk.push(View { position, turn, env: i, next_gate: env.next_gate() });
             }
             let rows = chunk.len();
             render_chunk(
                 &renderer,
                 &venv,
                 &chunk,
-                views.gates_ahead,
+                views,
                 &mut set.frames[done * frame_len..(done + rows) * frame_len],
                 &mut set.targets[done * target_dim..(done + rows) * target_dim],
                 threads,
@@ -203,12 +228,13 @@ fn render_chunk(
     renderer: &Renderer,
     venv: &VecEnv,
     views: &[View],
-    gates_ahead: usize,
+    sampling: &ViewSampling,
     frames: &mut [u8],
     targets: &mut [f32],
     threads: usize,
 ) {
     let (f, t) = (renderer.frame_len(), targets.len() / views.len().max(1));
+    let (gates_ahead, up) = (sampling.gates_ahead, sampling.up_target);
     let per = views.len().div_ceil(threads.max(1)).max(1);
     std::thread::scope(|s| {
         for ((vs, fr), tg) in
@@ -221,9 +247,13 @@ fn render_chunk(
                     let mut state = *env.state();
                     let p = &mut state.position;
                     (p.x, p.y, p.z) = (v.position[0], v.position[1], v.position[2]);
+                    if v.turn != [0.0; 3] {
+                        let turn = UnitQuaternion::from_scaled_axis(Vector3::from(v.turn));
+                        state.attitude = (state.unit_attitude() * turn).into_inner();
+                    }
                     let gates = &env.track().gates;
                     renderer.render(&mut scratch, &state.position, &state.rotation(), gates, fr);
-                    write_targets(&venv.shared().camera, &state, gates, v.next_gate, gates_ahead, tg);
+                    write_targets(&venv.shared().camera, &state, gates, v.next_gate, gates_ahead, up, tg);
                 }
             });
         }
@@ -237,9 +267,10 @@ pub fn write_targets(
     gates: &[Gate],
     next_gate: usize,
     gates_ahead: usize,
+    up_target: bool,
     out: &mut [f32],
 ) {
-    debug_assert_eq!(out.len(), 8 * gates_ahead + 6);
+    debug_assert_eq!(out.len(), 8 * gates_ahead + 6 + 3 * up_target as usize);
     let (p, r) = (&state.position, &state.rotation());
     let (w, h) = (camera.config().width as f64, camera.config().height as f64);
     for k in 0..gates_ahead {
@@ -259,8 +290,12 @@ pub fn write_targets(
     let d = r.tr_mul(&(gate.center - p)) / 10.0;
     let nrm = r.tr_mul(&gate.normal());
     let pose = &mut out[8 * gates_ahead..];
+    let up = r.tr_mul(&Vector3::z());
     for i in 0..3 {
         pose[i] = d[i] as f32;
         pose[3 + i] = nrm[i] as f32;
+        if up_target {
+            pose[6 + i] = up[i] as f32;
+        }
     }
 }

@@ -1,10 +1,10 @@
 //! Pretraining the frozen image encoder (DESIGN.md §5): regress privileged targets (next gates'
-//! noise-free corners, next gate's relative pose) from rendered frames through a small head, then
-//! keep only the encoder, frozen.
+//! noise-free corners, next gate's relative pose, the up direction) from rendered frames through a
+//! small head, then keep only the encoder, frozen.
 //!
 //! The paper uses an ImageNet ResNet50; with no downloadable weights, bootfly trains its own
 //! compact CNN on what the renderer draws. The targets are exactly what a racing policy needs to
-//! see in a frame — where the gates are — so the 128-d embedding is pushed to carry them.
+//! see in a frame — where the gates are, and which way is up — so the 128-d embedding is pushed to carry them.
 //! Train and held-out frames come from different flights (different seeds), so the held-out loss
 //! measures generalisation to new views rather than to neighbouring frames.
 
@@ -131,11 +131,22 @@ pub struct LossPoint {
     pub heldout: f64,
 }
 
+/// The final held-out loss of one part of the target row (`ViewSampling::target_groups`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GroupLoss {
+    pub name: String,
+    pub heldout: f64,
+    /// predicting the training targets' mean for this part
+    pub baseline: f64,
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct PretrainReport {
     pub curve: Vec<LossPoint>,
     /// held-out MSE of always predicting the training targets' mean: the loss to beat
     pub heldout_baseline: f64,
+    /// the final held-out loss part by part, so one can see what the embedding learned to carry
+    pub heldout_groups: Vec<GroupLoss>,
     pub train_frames: usize,
     pub heldout_frames: usize,
     pub render_seconds: f64,
@@ -165,7 +176,8 @@ pub fn pretrain(
     let render_seconds = t0.elapsed().as_secs_f64();
     let enc_cfg = cfg.encoder(render);
     let norm = train.input_norm();
-    let heldout_baseline = mean_baseline(&train, &held);
+    let baseline_se = mean_baseline_se(&train, &held);
+    let heldout_baseline = baseline_se.iter().sum::<f64>() / held.targets.len().max(1) as f64;
 
     let t1 = std::time::Instant::now();
     let ad = device.clone().autodiff();
@@ -206,10 +218,25 @@ pub fn pretrain(
         net = opt.step(cfg.lr, net, grads);
     }
     let train_seconds = t1.elapsed().as_secs_f64();
+    let held_se = column_se(&net.valid(), &norm, &held, &held_idx, &enc_cfg, device)?;
+    let heldout_groups = cfg
+        .views
+        .target_groups()
+        .into_iter()
+        .map(|(name, cols)| {
+            let n = (held.len() * cols.len()).max(1) as f64;
+            GroupLoss {
+                name: name.into(),
+                heldout: held_se[cols.clone()].iter().sum::<f64>() / n,
+                baseline: baseline_se[cols].iter().sum::<f64>() / n,
+            }
+        })
+        .collect();
     let encoder = FrozenEncoder::from_parts(enc_cfg, norm, net.valid().encoder)?;
     let report = PretrainReport {
         curve,
         heldout_baseline,
+        heldout_groups,
         train_frames: train.len(),
         heldout_frames: held.len(),
         render_seconds,
@@ -236,33 +263,50 @@ fn eval_loss(
     cfg: &EncoderConfig,
     device: &Device,
 ) -> Result<f64, LearnerError> {
+    let se = column_se(net, norm, set, idx, cfg, device)?;
+    Ok(se.iter().sum::<f64>() / (idx.len() * set.target_dim).max(1) as f64)
+}
+
+/// Squared error of `net` on the frames `idx` of `set`, summed over the frames, per target column.
+fn column_se(
+    net: &EncoderHead,
+    norm: &InputNorm,
+    set: &FrameSet,
+    idx: &[usize],
+    cfg: &EncoderConfig,
+    device: &Device,
+) -> Result<Vec<f64>, LearnerError> {
     let (mut frames, mut targets) = (Vec::new(), Vec::new());
-    let mut se = 0.0f64;
+    let mut se = vec![0.0f64; set.target_dim];
     for chunk in idx.chunks(EVAL_CHUNK) {
         gather(set, chunk, &mut frames, &mut targets);
         let x = norm.to_tensor(&frames, chunk.len(), (cfg.width, cfg.height), cfg.patch, device)?;
         let y = net.forward(x).into_data();
         let y = y.as_slice::<f32>().map_err(|e| LearnerError::Batch(format!("pretrain output: {e:?}")))?;
-        se += y.iter().zip(&targets).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>();
+        for (row, target) in y.chunks_exact(set.target_dim).zip(targets.chunks_exact(set.target_dim)) {
+            for ((s, a), b) in se.iter_mut().zip(row).zip(target) {
+                *s += ((a - b) as f64).powi(2);
+            }
+        }
     }
-    Ok(se / (idx.len() * set.target_dim).max(1) as f64)
+    Ok(se)
 }
 
-/// Held-out MSE of predicting the training targets' per-column mean.
-fn mean_baseline(train: &FrameSet, held: &FrameSet) -> f64 {
+/// Squared error on `held`, per target column, of predicting the training targets' column means.
+fn mean_baseline_se(train: &FrameSet, held: &FrameSet) -> Vec<f64> {
     let t = train.target_dim;
     let mut mean = vec![0.0f64; t];
     for row in train.targets.chunks_exact(t) {
         mean.iter_mut().zip(row).for_each(|(m, v)| *m += *v as f64);
     }
     mean.iter_mut().for_each(|m| *m /= train.len().max(1) as f64);
-    let se: f64 = held
-        .targets
-        .chunks_exact(t)
-        .flat_map(|r| r.iter().zip(&mean))
-        .map(|(v, m)| (*v as f64 - m).powi(2))
-        .sum();
-    se / held.targets.len().max(1) as f64
+    let mut se = vec![0.0f64; t];
+    for row in held.targets.chunks_exact(t) {
+        for ((s, v), m) in se.iter_mut().zip(row).zip(&mean) {
+            *s += (*v as f64 - m).powi(2);
+        }
+    }
+    se
 }
 
 #[cfg(test)]

@@ -30,13 +30,30 @@ fn targets_match_the_camera_and_frames_are_deterministic() {
     let a = render_frames(&env, &track, &tiny_render(), &views, 10, 3, 1).unwrap();
     let b = render_frames(&env, &track, &tiny_render(), &views, 10, 3, 2).unwrap();
     assert_eq!(a, b, "thread count must not change the data");
-    assert_eq!((a.len(), a.target_dim, a.frame_len), (10, 22, 32 * 24 * 3));
+    assert_eq!((a.len(), a.target_dim, a.frame_len), (10, 25, 32 * 24 * 3));
     for i in 0..a.len() {
         let t = a.target(i);
         assert!(t[..16].iter().all(|v| *v == -1.0 || (0.0..=1.0).contains(v)), "{t:?}");
-        let n = &t[19..22];
+        let (n, up) = (&t[19..22], &t[22..25]);
         assert!((n.iter().map(|x| x * x).sum::<f32>() - 1.0).abs() < 1e-4, "unit gate normal");
+        assert!((up.iter().map(|x| x * x).sum::<f32>() - 1.0).abs() < 1e-4, "unit up vector");
+        // The scripted pilot flies upright: up points mostly along the body's z axis.
+        assert!(up[2] > 0.3, "{up:?}");
     }
+    let no_up = ViewSampling { up_target: false, ..views.clone() };
+    let d = render_frames(&env, &track, &tiny_render(), &no_up, 10, 3, 1).unwrap();
+    assert_eq!(d.target_dim, 22);
+    assert_eq!(d.frames, a.frames, "the target choice does not change the views");
+    for i in 0..a.len() {
+        assert_eq!(d.target(i), &a.target(i)[..22]);
+    }
+    // Without the extra rotation the views are the pilot's own attitudes: other frames, and the
+    // up direction strays less from the body's z axis.
+    let level = ViewSampling { attitude_jitter: 0.0, ..views.clone() };
+    let e = render_frames(&env, &track, &tiny_render(), &level, 10, 3, 1).unwrap();
+    assert_ne!(e.frames, a.frames);
+    let tilt = |s: &FrameSet| (0..s.len()).map(|i| 1.0 - s.target(i)[24] as f64).sum::<f64>();
+    assert!(tilt(&e) < tilt(&a), "{} vs {}", tilt(&e), tilt(&a));
     // At the start the first gate is ahead: some of its corners are visible in most frames.
     assert!((0..4).any(|i| a.target(i)[..8].iter().any(|v| *v >= 0.0)));
     let c = render_frames(&env, &track, &tiny_render(), &views, 10, 4, 1).unwrap();
@@ -57,6 +74,11 @@ fn pretraining_loss_falls_on_a_small_dataset() {
     assert!(last.train < 0.6 * first.train, "{c:?}");
     assert!(last.heldout < 0.8 * first.heldout, "{c:?}");
     assert!(last.heldout < out.report.heldout_baseline, "{c:?} vs {}", out.report.heldout_baseline);
+    let groups: Vec<&str> = out.report.heldout_groups.iter().map(|g| g.name.as_str()).collect();
+    assert_eq!(groups, ["corners", "gate_pose", "up"]);
+    // The parts, weighted by their widths (16, 6, 3 floats), add up to the total.
+    let total: f64 = out.report.heldout_groups.iter().zip([16.0, 6.0, 3.0]).map(|(g, w)| g.heldout * w).sum();
+    assert!((total / 25.0 - last.heldout).abs() < 1e-6 * last.heldout.max(1.0), "{total} vs {last:?}");
     // The frozen encoder is what the artifact holds, at the render resolution.
     let bytes = out.encoder.to_bytes().unwrap();
     let back = FrozenEncoder::from_bytes_for(&bytes, &Device::flex(), 32, 24).unwrap();
@@ -74,6 +96,9 @@ fn bad_configs_name_their_key() {
     let mut c = tiny(8, 1);
     c.views.gates_ahead = 0;
     assert_eq!(key(c), "pretrain.views.gates_ahead");
+    let mut c = tiny(8, 1);
+    c.views.attitude_jitter = f64::NAN;
+    assert_eq!(key(c), "pretrain.views.attitude_jitter");
     assert_eq!(key(PretrainConfig { kernels: vec![1, 4, 3], ..tiny(8, 1) }), "encoder.kernels");
     assert_eq!(key(PretrainConfig { patch: 5, ..tiny(8, 1) }), "encoder.patch");
 }
