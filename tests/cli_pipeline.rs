@@ -125,6 +125,23 @@ fn a_pixel_pipeline_pretrains_its_encoder_and_writes_a_run_directory() {
     let student = std::fs::read(out_dir.join("student.bin")).unwrap();
     let student = policy::Policy::from_bytes(&student, &policy::burn::tensor::Device::flex()).unwrap();
     assert_eq!(student.obs_dim(), 4 * (32 + 24), "H × (corners ‖ embedding)");
+    // `bootfly eval` flies the two-stream student through the same encoder.
+    let (sp, ep) = (out_dir.join("student.bin"), out_dir.join("encoder/encoder.bin"));
+    let (sp, ep) = (sp.to_str().unwrap(), ep.to_str().unwrap());
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--policy", sp, "--trials", "2", "--max-steps", "50"];
+        args.extend_from_slice(extra);
+        bootfly(&args)
+    };
+    let flown = eval(&["--obs", "both", "--encoder", ep]);
+    let flown_out = String::from_utf8_lossy(&flown.stdout);
+    assert!(flown.status.success(), "{flown_out}\n{}", String::from_utf8_lossy(&flown.stderr));
+    assert!(flown_out.contains("trials    2"), "{flown_out}");
+    let no_encoder = eval(&["--obs", "both"]);
+    assert!(!no_encoder.status.success());
+    assert!(String::from_utf8_lossy(&no_encoder.stderr).contains("--encoder"));
+    let wrong_mode = eval(&["--obs", "pixels", "--encoder", ep]);
+    assert!(!wrong_mode.status.success(), "a two-stream student is not a one-stream pixel student");
     // A given encoder of another width is refused before anything trains.
     let mut other = c.clone();
     other.pixels.encoder = Some(out_dir.join("encoder/encoder.bin"));

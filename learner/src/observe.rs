@@ -201,10 +201,20 @@ impl StudentObs {
         artifact: &[u8],
         device: &policy::burn::tensor::Device,
     ) -> Result<Self, LearnerError> {
+        Self::from_encoder_artifact(ObsMode::Pixels, artifact, device)
+    }
+
+    /// `mode` (a pixel mode: `Pixels` or `Both`) through the default scene at the resolution of
+    /// the frozen encoder in `artifact`.
+    pub fn from_encoder_artifact(
+        mode: ObsMode,
+        artifact: &[u8],
+        device: &policy::burn::tensor::Device,
+    ) -> Result<Self, LearnerError> {
         let encoder = policy::FrozenEncoder::from_bytes(artifact, device)?;
         let (width, height) = encoder.resolution();
         let render = RenderConfig { width: width as u32, height: height as u32, ..RenderConfig::default() };
-        Self::new(ObsMode::Pixels, Some(PixelCamera::new(render, Arc::new(encoder))?))
+        Self::new(mode, Some(PixelCamera::new(render, Arc::new(encoder))?))
     }
 
     pub fn mode(&self) -> ObsMode {

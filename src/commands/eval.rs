@@ -25,12 +25,13 @@ fn policy_input(
     let NetConfig::Tcn { tcn, .. } = &policy.config().net else { return Ok(ActorInput::Teacher) };
     env.history = tcn.history;
     let obs = match (mode, encoder) {
-        (ObsMode::Pixels, Some(p)) => {
+        (m, Some(p)) if m.uses_pixels() => {
             let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
-            StudentObs::pixels_from_artifact(&bytes, &Device::flex())?
+            StudentObs::from_encoder_artifact(m, &bytes, &Device::flex())?
         }
-        (ObsMode::Pixels, None) => bail!("--obs pixels needs --encoder (the student's frozen encoder)"),
-        (ObsMode::Both, _) => bail!("--obs both is evaluated by `bootfly pipeline`, not here"),
+        (m, None) if m.uses_pixels() => {
+            bail!("--obs pixels and --obs both need --encoder (the student's frozen encoder)")
+        }
         (m, _) => StudentObs::new(m, None)?,
     };
     Ok(ActorInput::Student(obs))
