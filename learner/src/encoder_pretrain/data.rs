@@ -6,7 +6,7 @@
 //! flights wobble, so attitudes and offsets from the racing line vary), and each recorded frame's
 //! viewpoint is displaced by a random offset and turned by a random small rotation before rendering
 //! (the targets use the perturbed pose too, so labels stay exact; the rotation widens the range of
-//! attitudes beyond the pilot's, toward the racing teacher's).
+//! attitudes beyond the scripted pilot's own, which flies more gently than a racing student).
 //!
 //! Targets (all noise-free, from `sim`'s camera and gates):
 //! - for the next `gates_ahead` gates, the four inner corners projected by the corner camera, in

@@ -4,7 +4,8 @@
 //!
 //! The paper uses an ImageNet ResNet50; with no downloadable weights, bootfly trains its own
 //! compact CNN on what the renderer draws. The targets are exactly what a racing policy needs to
-//! see in a frame — where the gates are, and which way is up — so the 128-d embedding is pushed to carry them.
+//! see in a frame — where the gates are, and which way is up — so the 128-d embedding is pushed
+//! to carry them.
 //! Train and held-out frames come from different flights (different seeds), so the held-out loss
 //! measures generalisation to new views rather than to neighbouring frames.
 
