@@ -178,7 +178,7 @@ pub fn pretrain(
     let enc_cfg = cfg.encoder(render);
     let norm = train.input_norm();
     let baseline_se = mean_baseline_se(&train, &held);
-    let heldout_baseline = baseline_se.iter().sum::<f64>() / held.targets.len().max(1) as f64;
+    let heldout_baseline = mean_se(&baseline_se, held.len());
 
     let t1 = std::time::Instant::now();
     let ad = device.clone().autodiff();
@@ -193,13 +193,17 @@ pub fn pretrain(
     let (w, h) = (enc_cfg.width, enc_cfg.height);
     let mut frames = Vec::with_capacity(cfg.batch * train.frame_len);
     let mut targets = Vec::with_capacity(cfg.batch * train.target_dim);
+    // The held-out error per column at the latest loss point; the last one gives the report's parts.
+    let mut held_se = Vec::new();
     for step in 0..=cfg.steps {
         if step % cfg.eval_every == 0 || step == cfg.steps {
             let valid = net.valid();
+            let train_se = column_se(&valid, &norm, &train, &probe, &enc_cfg, device)?;
+            held_se = column_se(&valid, &norm, &held, &held_idx, &enc_cfg, device)?;
             let p = LossPoint {
                 step,
-                train: eval_loss(&valid, &norm, &train, &probe, &enc_cfg, device)?,
-                heldout: eval_loss(&valid, &norm, &held, &held_idx, &enc_cfg, device)?,
+                train: mean_se(&train_se, probe.len()),
+                heldout: mean_se(&held_se, held.len()),
             };
             on_point(&p);
             curve.push(p);
@@ -219,7 +223,6 @@ pub fn pretrain(
         net = opt.step(cfg.lr, net, grads);
     }
     let train_seconds = t1.elapsed().as_secs_f64();
-    let held_se = column_se(&net.valid(), &norm, &held, &held_idx, &enc_cfg, device)?;
     let heldout_groups = cfg
         .views
         .target_groups()
@@ -255,17 +258,9 @@ fn gather(set: &FrameSet, idx: &[usize], frames: &mut Vec<u8>, targets: &mut Vec
     }
 }
 
-/// MSE per target float of `net` on the frames `idx` of `set`.
-fn eval_loss(
-    net: &EncoderHead,
-    norm: &InputNorm,
-    set: &FrameSet,
-    idx: &[usize],
-    cfg: &EncoderConfig,
-    device: &Device,
-) -> Result<f64, LearnerError> {
-    let se = column_se(net, norm, set, idx, cfg, device)?;
-    Ok(se.iter().sum::<f64>() / (idx.len() * set.target_dim).max(1) as f64)
+/// MSE per target float from per-column squared errors summed over `rows` frames.
+fn mean_se(column_se: &[f64], rows: usize) -> f64 {
+    column_se.iter().sum::<f64>() / (rows * column_se.len()).max(1) as f64
 }
 
 /// Squared error of `net` on the frames `idx` of `set`, summed over the frames, per target column.
