@@ -142,6 +142,11 @@ fn a_pixel_pipeline_pretrains_its_encoder_and_writes_a_run_directory() {
     assert!(String::from_utf8_lossy(&no_encoder.stderr).contains("--encoder"));
     let wrong_mode = eval(&["--obs", "pixels", "--encoder", ep]);
     assert!(!wrong_mode.status.success(), "a two-stream student is not a one-stream pixel student");
+    let wrong_err = String::from_utf8_lossy(&wrong_mode.stderr);
+    assert!(
+        wrong_err.contains("frames of 56 are --obs both"),
+        "the refusal names the mode that fits: {wrong_err}"
+    );
     // A given encoder of another width is refused before anything trains.
     let mut other = c.clone();
     other.pixels.encoder = Some(out_dir.join("encoder/encoder.bin"));

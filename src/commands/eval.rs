@@ -3,13 +3,15 @@
 use std::path::Path;
 
 use anyhow::{Context, bail};
+use clap::ValueEnum;
 use learner::pipeline::ObsMode;
-use learner::{ActorInput, StudentObs, evaluate_policy};
+use learner::{ActorInput, PixelCamera, StudentObs, evaluate_policy};
 use policy::burn::tensor::Device;
 use policy::{NetConfig, Policy};
 use sim::{Disturbances, EnvConfig, EvalConfig, ScriptedPilot, VecEnv};
 
 use crate::cli::{EvalArgs, PilotKind};
+use crate::commands::pipeline::ObsArg;
 use crate::config_error::ConfigError;
 
 use super::env_setup::resolve_env;
@@ -34,7 +36,47 @@ fn policy_input(
         }
         (m, _) => StudentObs::new(m, None)?,
     };
+    let given = obs.frame_dim(env);
+    let frame = policy.obs_dim() / env.history.max(1);
+    if policy.obs_dim() != obs.window_dim(env) {
+        bail!(
+            "the policy takes {} obs ({} frames of {frame}), --obs {} gives {} frames of {given}{}",
+            policy.obs_dim(),
+            env.history,
+            obs_name(mode),
+            env.history,
+            mode_hint(frame, obs.camera(), env)
+        )
+    }
     Ok(ActorInput::Student(obs))
+}
+
+fn obs_name(mode: ObsMode) -> String {
+    ObsArg::value_variants()
+        .iter()
+        .find(|v| ObsMode::from(**v) == mode)
+        .and_then(|v| v.to_possible_value())
+        .map_or_else(|| format!("{mode:?}"), |v| v.get_name().to_owned())
+}
+
+/// The `--obs` modes whose frame is `frame` floats wide: what a mismatched policy was most likely
+/// trained on. Pixel modes are only measured when an encoder (`camera`) was given.
+fn mode_hint(frame: usize, camera: Option<&PixelCamera>, env: &EnvConfig) -> String {
+    let fits: Vec<String> = ObsArg::value_variants()
+        .iter()
+        .map(|v| ObsMode::from(*v))
+        .filter(|m| !m.uses_pixels() || camera.is_some())
+        .filter_map(|m| StudentObs::new(m, camera.cloned()).ok())
+        .filter(|o| o.frame_dim(env) == frame)
+        .map(|o| obs_name(o.mode()))
+        .collect();
+    match (fits.is_empty(), camera.is_some()) {
+        (false, _) => format!(" (frames of {frame} are --obs {})", fits.join(" or --obs ")),
+        (true, false) => {
+            " (no corner-based --obs gives that frame; a pixel student also needs --encoder)".into()
+        }
+        (true, true) => String::new(),
+    }
 }
 
 /// IMU noise only reaches a student whose frames read the IMU (`--obs corners-imu` and the
