@@ -48,7 +48,7 @@ fn pipeline_writes_a_run_directory_and_resumes_a_finished_run() {
     ]);
     assert!(String::from_utf8_lossy(&em.stdout).contains("deterministic = ExecutedMean"));
     let wrong = bootfly(&["eval", "--policy", s, "--obs", "state", "--trials", "2"]);
-    assert!(!wrong.status.success());
+    assert_eq!(wrong.status.code(), Some(64), "a policy that does not fit --obs is a usage error");
     assert!(String::from_utf8_lossy(&wrong.stderr).contains("eval.policy"));
     // The saved config is what a resume reads; the finished run only re-evaluates.
     let again = bootfly(&["pipeline", "--out", o, "--resume", "--quiet"]);

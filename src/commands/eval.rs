@@ -39,14 +39,15 @@ fn policy_input(
     let given = obs.frame_dim(env);
     let frame = policy.obs_dim() / env.history.max(1);
     if policy.obs_dim() != obs.window_dim(env) {
-        bail!(
+        let why = format!(
             "the policy takes {} obs ({} frames of {frame}), --obs {} gives {} frames of {given}{}",
             policy.obs_dim(),
             env.history,
             obs_name(mode),
             env.history,
             mode_hint(frame, obs.camera(), env)
-        )
+        );
+        return Err(ConfigError::new("eval.policy", why).into());
     }
     Ok(ActorInput::Student(obs))
 }
