@@ -36,9 +36,8 @@ fn policy_input(
         }
         (m, _) => StudentObs::new(m, None)?,
     };
-    let given = obs.frame_dim(env);
-    let frame = policy.obs_dim() / env.history.max(1);
     if policy.obs_dim() != obs.window_dim(env) {
+        let (given, frame) = (obs.frame_dim(env), policy.obs_dim() / env.history.max(1));
         let why = format!(
             "the policy takes {} obs ({} frames of {frame}), --obs {} gives {} frames of {given}{}",
             policy.obs_dim(),
@@ -52,6 +51,7 @@ fn policy_input(
     Ok(ActorInput::Student(obs))
 }
 
+/// What a user types after `--obs` for `mode` (the clap name, not the enum's).
 fn obs_name(mode: ObsMode) -> String {
     ObsArg::value_variants()
         .iter()
