@@ -33,20 +33,11 @@ fn pipeline_writes_a_run_directory_and_resumes_a_finished_run() {
     assert!(ev.status.success(), "{ev_out}\n{}", String::from_utf8_lossy(&ev.stderr));
     assert!(ev_out.contains("trials    2 (≤ 10 laps or 60 steps)"), "{ev_out}");
     assert!(ev_out.lines().any(|l| l.starts_with("SR")), "{ev_out}");
-    // A student acts at its Gaussian's centre unless told otherwise.
-    assert!(ev_out.contains("action    deterministic = Mean\n"), "{ev_out}");
-    let em = bootfly(&[
-        "eval",
-        "--policy",
-        s,
-        "--trials",
-        "1",
-        "--max-steps",
-        "10",
-        "--deterministic",
-        "executed-mean",
-    ]);
-    assert!(String::from_utf8_lossy(&em.stdout).contains("deterministic = ExecutedMean"));
+    // A fine-tuned student acts at its executed mean (PPO trained its σ), unless told otherwise.
+    assert!(ev_out.contains("action    deterministic = ExecutedMean\n"), "{ev_out}");
+    let centre =
+        bootfly(&["eval", "--policy", s, "--trials", "1", "--max-steps", "10", "--deterministic", "mean"]);
+    assert!(String::from_utf8_lossy(&centre.stdout).contains("deterministic = Mean\n"));
     let wrong = bootfly(&["eval", "--policy", s, "--obs", "state", "--trials", "2"]);
     assert_eq!(wrong.status.code(), Some(64), "a policy that does not fit --obs is a usage error");
     assert!(String::from_utf8_lossy(&wrong.stderr).contains("eval.policy"));

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use learner::metrics::{MetricsLine, read_metrics};
 use learner::pipeline::{Method, PipelineConfig, RunOptions, Stop, run_pipeline};
 use policy::burn::tensor::Device;
-use policy::{ActorConfig, NetConfig};
+use policy::{ActorConfig, DeterministicAction, NetConfig};
 use sim::{EvalConfig, Track};
 
 fn tmp(name: &str) -> PathBuf {
@@ -147,6 +147,14 @@ fn every_method_writes_a_complete_run_directory() {
             assert!(dir.join("plots/il_loss.svg").is_file());
         }
         assert!(dir.join("plots").read_dir().unwrap().count() > 0);
+        // An imitation student flies its Gaussian's centre; once PPO has trained its actor (and
+        // σ, with the clamp in the loop) it flies its executed mean, as a teacher does.
+        let actor_trained =
+            lines.iter().any(|l| l.phase == "rl" && l.get("charts/actor_frozen") == Some(0.0));
+        assert_eq!(actor_trained, method.rl().is_some() && method != Method::Pirlnav, "{method:?}");
+        let want_mode =
+            if actor_trained { DeterministicAction::ExecutedMean } else { DeterministicAction::Mean };
+        assert_eq!(load_policy(dir.join("student.bin")).config().deterministic, want_mode, "{method:?}");
         if method == Method::Ours {
             let rl: Vec<&MetricsLine> = lines.iter().filter(|l| l.phase == "rl").collect();
             assert_eq!(rl[0].iteration, 0, "the r_init evaluation comes first");

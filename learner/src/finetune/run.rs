@@ -16,7 +16,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use policy::burn::tensor::Device;
-use policy::{ActorConfig, Critic, CriticConfig, Policy};
+use policy::{ActorConfig, Critic, CriticConfig, DeterministicAction, Policy};
 use serde::{Deserialize, Serialize};
 use sim::{EnvConfig, EvalConfig, EvalReport, Rng, TEACHER_OBS_DIM, Track, VecEnv};
 
@@ -122,6 +122,19 @@ pub(crate) fn new_learner(s: &RlSetup<'_>) -> Result<PpoLearner, LearnerError> {
             key: "rl.method",
             reason: format!("{m:?} needs an imitation-trained student"),
         }),
+    }
+}
+
+/// Once PPO has updated the actor, the student's σ has been trained with the simulator's clamp
+/// in the loop, as a teacher's is, so its deterministic action (evaluations, `best_policy.bin`,
+/// the final student) becomes the executed mean `E[clamp(μ + σε)]`. Before that — r_init, the
+/// critic warm-up — it is still the imitation student, whose σ is a placeholder and whose centre
+/// is what it was trained to fly. Flying the centre of a student fine-tuned at σ 0.05 crashed in
+/// 96 of 100 trials where its executed mean crashed in 49 (docs/results.md, "Algorithm 1 from a
+/// student that flies").
+pub(crate) fn acts_at_executed_mean_once_trained(learner: &mut PpoLearner, update: &PpoHyper) {
+    if update.train_actor {
+        learner.set_deterministic(DeterministicAction::ExecutedMean);
     }
 }
 
@@ -331,6 +344,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
         let t2 = Instant::now();
         let hyper = learner.hyper.clone();
         let u = learner.update(&batch)?;
+        acts_at_executed_mean_once_trained(&mut learner, &hyper);
         let update_s = t2.elapsed().as_secs_f64();
         st.iteration += 1;
         st.env_steps += batch_size;

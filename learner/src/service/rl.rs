@@ -24,7 +24,7 @@ use transport::ingest::VersionCell;
 
 use crate::checkpoint::write_dir_atomic;
 use crate::error::LearnerError;
-use crate::finetune::run::{apply_schedule, new_learner};
+use crate::finetune::run::{acts_at_executed_mean_once_trained, apply_schedule, new_learner};
 use crate::finetune::{AdaptiveState, FinetuneConfig, RlMethod, RlSetup};
 use crate::observe::StudentObs;
 use crate::ppo::PpoLearner;
@@ -197,6 +197,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
         if st.warmed {
             let hyper = learner.hyper.clone();
             let u = learner.update(&batch)?;
+            acts_at_executed_mean_once_trained(&mut learner, &hyper);
             st.iterations += 1;
             let ep = EpisodeSummary::from_batch(&batch);
             let mut m = IterationMetrics {
