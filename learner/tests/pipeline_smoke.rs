@@ -151,7 +151,11 @@ fn every_method_writes_a_complete_run_directory() {
         // σ, with the clamp in the loop) it flies its executed mean, as a teacher does.
         let actor_trained =
             lines.iter().any(|l| l.phase == "rl" && l.get("charts/actor_frozen") == Some(0.0));
-        assert_eq!(actor_trained, method.rl().is_some() && method != Method::Pirlnav, "{method:?}");
+        match method {
+            Method::Bc | Method::Dagger => assert!(!actor_trained),
+            Method::Ours | Method::Vanilla | Method::Scratch => assert!(actor_trained, "{method:?}"),
+            Method::Pirlnav => {} // its actor ramp's start scales with the budget
+        }
         let want_mode =
             if actor_trained { DeterministicAction::ExecutedMean } else { DeterministicAction::Mean };
         assert_eq!(load_policy(dir.join("student.bin")).config().deterministic, want_mode, "{method:?}");
