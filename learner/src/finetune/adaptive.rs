@@ -34,6 +34,7 @@ pub enum AlphaSource {
     /// Mean return of the training episodes (the exploring policy PPO optimises): r_init over the
     /// N frozen warm-up iterations, r_rollout over the N iterations before each update of α.
     /// No extra simulation; an interval without a finished episode leaves α unchanged.
+    /// Needs N × `rl.rollout_steps` ≥ `env.max_steps` ([`AdaptiveConfig::check_rollout_window`]).
     Rollout,
 }
 
@@ -120,6 +121,28 @@ impl AdaptiveConfig {
         Ok(())
     }
 
+    /// With `AlphaSource::Rollout`, the window of N iterations must be long enough for an episode
+    /// that reaches the step limit to end in it. Every env starts its first episode at the warm-up's
+    /// first step, so a shorter warm-up window sees only the crashes: r_init came out at 150–160
+    /// where the evaluations gave 336, the next windows that caught full-length episodes gave α 3–4,
+    /// the rule (which only ever raises rates) lifted LR_π tenfold and the student was wrecked
+    /// (docs/results.md, "Several RL seeds of Algorithm 1").
+    pub fn check_rollout_window(&self, rollout_steps: usize, max_steps: u32) -> Result<(), LearnerError> {
+        let window = self.interval.saturating_mul(rollout_steps);
+        if self.alpha_source == AlphaSource::Rollout && window < max_steps as usize {
+            return Err(LearnerError::Config {
+                key: "rl.adaptive.alpha_source",
+                reason: format!(
+                    "`rollout` averages the episodes that end in a window of interval × rollout_steps = \
+                     {window} steps, shorter than env.max_steps = {max_steps}: r_init would count only \
+                     early crashes. Raise rl.adaptive.interval to ≥ {} or use `eval`",
+                    (max_steps as usize).div_ceil(rollout_steps.max(1))
+                ),
+            });
+        }
+        Ok(())
+    }
+
     /// Whether iteration `k` (0-based, counted from the start of fine-tuning) keeps the actor frozen.
     pub fn actor_frozen(&self, k: u64) -> bool {
         k < self.interval as u64
@@ -198,6 +221,23 @@ mod tests {
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() <= 1e-12 * (1.0 + b.abs())
+    }
+
+    #[test]
+    fn rollout_alpha_needs_a_window_an_episode_can_end_in() {
+        let rollout = AdaptiveConfig { alpha_source: AlphaSource::Rollout, ..AdaptiveConfig::default() };
+        // The paper preset: 10 × 128 steps against episodes of up to 3000.
+        match rollout.check_rollout_window(128, 3000) {
+            Err(LearnerError::Config { key, reason }) => {
+                assert_eq!(key, "rl.adaptive.alpha_source");
+                assert!(reason.contains("≥ 24"), "{reason}");
+            }
+            other => panic!("{other:?}"),
+        }
+        let long = AdaptiveConfig { interval: 24, ..rollout.clone() };
+        assert!(long.check_rollout_window(128, 3000).is_ok());
+        // Evaluations are full episodes whatever the window.
+        assert!(AdaptiveConfig::default().check_rollout_window(128, 3000).is_ok());
     }
 
     #[test]

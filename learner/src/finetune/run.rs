@@ -239,6 +239,9 @@ pub fn apply_schedule(
 pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<RlOutcome, LearnerError> {
     let cfg = s.cfg;
     cfg.validate()?;
+    if s.method == RlMethod::Ours {
+        cfg.adaptive.check_rollout_window(cfg.rollout_steps, s.env.max_steps)?;
+    }
     if !s.env.student_obs {
         return Err(LearnerError::Config {
             key: "env.student_obs",

@@ -324,8 +324,11 @@ impl PipelineConfig {
         if self.method.il().is_some() && self.il_init.is_none() {
             self.il.validate()?;
         }
-        if self.method.rl().is_some() {
+        if let Some(method) = self.method.rl() {
             self.rl.validate()?;
+            if method == RlMethod::Ours {
+                self.rl.adaptive.check_rollout_window(self.rl.rollout_steps, self.env.max_steps)?;
+            }
         }
         if self.eval.trials == 0 {
             return bad("eval.trials", "the final evaluation needs ≥ 1 trial".into());
@@ -417,6 +420,12 @@ mod tests {
         assert!(c.validate().is_ok());
         assert_eq!(c.student.obs_dim(), 16 * (32 + 128));
         assert!(PipelineConfig::preset("huge", Method::Ours, "splits").is_err());
+        // α from training episodes needs windows that full-length episodes can end in.
+        let mut c = PipelineConfig::preset("paper", Method::Ours, "splits").unwrap();
+        c.rl.adaptive.alpha_source = crate::finetune::AlphaSource::Rollout;
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "rl.adaptive.alpha_source", .. })));
+        c.rl.adaptive.interval = 24;
+        assert!(c.validate().is_ok());
         // Observation error is for the teacher's own training, never the student phases' env.
         let noise = sim::ObsNoise { position: 0.1, ..sim::ObsNoise::default() };
         let mut c = PipelineConfig::quick(Method::Dagger, "splits");
