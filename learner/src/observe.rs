@@ -70,6 +70,13 @@ pub enum ObsMode {
     /// the paper's vision-only input (a variant). Here the values are the simulator's, without
     /// IMU noise or drift. In-process only.
     CornersImu,
+    /// Corners followed by each corner's motion since the previous frame (its slot's change in u
+    /// and v; 0 where the corner is missing in either frame or the episode just began), one TCN
+    /// stream. A function of the corner history alone — the paper's input, with the
+    /// frame-to-frame differences a motion estimate needs handed to the network instead of left
+    /// for it to learn. Meaningful with stable slots (`env.camera.order = "gate"`); u-sorted slots
+    /// reshuffle as corners cross. In-process only.
+    CornersDelta,
 }
 
 impl ObsMode {
@@ -89,7 +96,8 @@ impl ObsMode {
             | ObsMode::CornersAction
             | ObsMode::CornersVelocity
             | ObsMode::CornersOdometry
-            | ObsMode::CornersImu => -1.0,
+            | ObsMode::CornersImu
+            | ObsMode::CornersDelta => -1.0,
         }
     }
 
@@ -105,7 +113,9 @@ impl ObsMode {
             ObsMode::CornersVelocity => &[MOTION],
             ObsMode::CornersOdometry => &[ODOMETRY],
             ObsMode::CornersImu => &[teacher_layout::ROTATION, teacher_layout::BODY_RATES],
-            ObsMode::Corners | ObsMode::Pixels | ObsMode::Both | ObsMode::State => &[],
+            ObsMode::Corners | ObsMode::Pixels | ObsMode::Both | ObsMode::State | ObsMode::CornersDelta => {
+                &[]
+            }
         }
     }
 
@@ -237,6 +247,7 @@ impl StudentObs {
             | ObsMode::CornersVelocity
             | ObsMode::CornersOdometry
             | ObsMode::CornersImu => env.corner_dim() + self.mode.appended_len(),
+            ObsMode::CornersDelta => 2 * env.corner_dim(),
         }
     }
 
@@ -394,6 +405,20 @@ impl Observer {
                     frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
                 }
             }
+            None if mode == Some(ObsMode::CornersDelta) => {
+                let corners = venv.corner_frames();
+                let c = f / 2;
+                let OwnWindows { frames, windows } = own;
+                for (i, frame) in frames.chunks_exact_mut(f).enumerate() {
+                    let now = &corners[i * c..(i + 1) * c];
+                    frame[..c].copy_from_slice(now);
+                    // The window still ends at the previous step (it shifts below), so the frame
+                    // DELTA_STEPS back is its slot h − DELTA_STEPS; padding reads as missing.
+                    let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i] || h < DELTA_STEPS;
+                    let back = (i * h + h.saturating_sub(DELTA_STEPS)) * f;
+                    corner_motion(now, &windows[back..back + c], fresh, &mut frame[c..]);
+                }
+            }
             None if !extra.is_empty() => {
                 let (corners, state) = (venv.corner_frames(), venv.teacher_obs());
                 let c = f - mode.map_or(0, ObsMode::appended_len);
@@ -445,6 +470,24 @@ impl Observer {
             (ActorInput::Teacher, _) => &[],
             (ActorInput::Student(_), Some(own)) => &own.frames,
             (ActorInput::Student(_), None) => venv.corner_frames(),
+        }
+    }
+}
+
+/// Control steps between the two frames a `CornersDelta` frame differences.
+pub const DELTA_STEPS: usize = 4;
+
+/// Each corner's change in (u, v) from `before` to `now` (normalised coordinates; a missing corner
+/// is (−1, −1)), into `out`; 0 for a corner missing in either frame, and everywhere when `fresh`
+/// (no previous frame in this episode).
+fn corner_motion(now: &[f32], before: &[f32], fresh: bool, out: &mut [f32]) {
+    for ((o, n), b) in out.chunks_exact_mut(2).zip(now.chunks_exact(2)).zip(before.chunks_exact(2)) {
+        let seen = !fresh && n[0] >= 0.0 && n[1] >= 0.0 && b[0] >= 0.0 && b[1] >= 0.0;
+        if seen {
+            o[0] = n[0] - b[0];
+            o[1] = n[1] - b[1];
+        } else {
+            o.fill(0.0);
         }
     }
 }
@@ -619,6 +662,56 @@ mod tests {
         assert_eq!(&frame[32..38], &state[teacher_layout::ROTATION]);
         assert_eq!(&frame[38..], &state[teacher_layout::BODY_RATES]);
         assert!(frame[38..].iter().any(|&x| x != 0.0), "the drone turns after three steps");
+    }
+
+    /// A corners-delta frame is the corner frame and, per corner, its change over the last
+    /// `DELTA_STEPS` steps: 0 until the episode has that many frames, and wherever the corner is
+    /// missing at either end.
+    #[test]
+    fn corners_delta_frames_carry_each_corners_motion_over_the_last_steps() {
+        let env = EnvConfig { student_obs: true, history: 6, max_steps: 9, ..EnvConfig::default() };
+        let obs = StudentObs::new(ObsMode::CornersDelta, None).unwrap();
+        let (c, h) = (env.corner_dim(), env.history);
+        let f = 2 * c;
+        assert_eq!(obs.streams(&env), vec![f]);
+        let n = 3;
+        let mut venv = VecEnv::new(&env, n, 5).unwrap();
+        let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+        o.begin(&venv).unwrap();
+        // each env's corner frames since its episode began
+        let mut seen: Vec<Vec<Vec<f32>>> =
+            (0..n).map(|i| vec![venv.corner_frames()[i * c..(i + 1) * c].to_vec()]).collect();
+        assert!(o.frames(&venv).chunks_exact(f).all(|fr| fr[c..].iter().all(|&d| d == 0.0)), "no motion yet");
+        let (mut moved, mut restarted) = (false, false);
+        for step in 0..14 {
+            venv.step(&[0.6, 0.3, -0.2, 0.1].repeat(n));
+            o.advance(&venv).unwrap();
+            for i in 0..n {
+                let frame = &o.frames(&venv)[i * f..(i + 1) * f];
+                let now = &venv.corner_frames()[i * c..(i + 1) * c];
+                assert_eq!(&frame[..c], now, "step {step} env {i}");
+                if venv.terminated()[i] || venv.truncated()[i] {
+                    seen[i].clear();
+                    restarted = true;
+                }
+                seen[i].push(now.to_vec());
+                let back = seen[i].len().checked_sub(DELTA_STEPS + 1).map(|k| &seen[i][k]);
+                for k in 0..c / 2 {
+                    let n2 = &now[2 * k..2 * k + 2];
+                    let want = match back.map(|b| &b[2 * k..2 * k + 2]) {
+                        Some(b2) if n2.iter().chain(b2).all(|&x| x >= 0.0) => [n2[0] - b2[0], n2[1] - b2[1]],
+                        _ => [0.0, 0.0],
+                    };
+                    assert_eq!(&frame[c + 2 * k..c + 2 * k + 2], &want, "step {step} env {i} corner {k}");
+                    moved |= want != [0.0, 0.0];
+                }
+                // the window's newest frame is this one
+                let window = &o.actor_obs(&venv)[i * h * f..(i + 1) * h * f];
+                assert_eq!(&window[(h - 1) * f..], frame);
+            }
+        }
+        assert!(moved, "some visible corner moved");
+        assert!(restarted, "episodes of 9 steps restart within 14");
     }
 
     #[test]

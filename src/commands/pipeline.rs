@@ -74,6 +74,9 @@ pub enum ObsArg {
     /// corners, the attitude and the body rates in one TCN stream (a variant, not the paper's
     /// input: what an on-board IMU adds to the camera)
     CornersImu,
+    /// corners and each corner's frame-to-frame motion in one TCN stream (the paper's input with
+    /// the differences precomputed; use with `env.camera.order = "gate"`)
+    CornersDelta,
 }
 
 impl From<ObsArg> for ObsMode {
@@ -87,6 +90,7 @@ impl From<ObsArg> for ObsMode {
             ObsArg::CornersVelocity => ObsMode::CornersVelocity,
             ObsArg::CornersOdometry => ObsMode::CornersOdometry,
             ObsArg::CornersImu => ObsMode::CornersImu,
+            ObsArg::CornersDelta => ObsMode::CornersDelta,
         }
     }
 }

@@ -229,6 +229,7 @@ impl PipelineConfig {
             ObsMode::Pixels => vec![embed],
             ObsMode::Both => vec![corners, embed],
             ObsMode::State => vec![sim::TEACHER_OBS_DIM],
+            ObsMode::CornersDelta => vec![2 * corners],
             m @ (ObsMode::CornersAction
             | ObsMode::CornersVelocity
             | ObsMode::CornersOdometry
