@@ -70,9 +70,10 @@ pub enum ObsMode {
     /// the paper's vision-only input (a variant). Here the values are the simulator's, without
     /// IMU noise or drift. In-process only.
     CornersImu,
-    /// Corners followed by each corner's motion since the previous frame (its slot's change in u
-    /// and v; 0 where the corner is missing in either frame or the episode just began), one TCN
-    /// stream. A function of the corner history alone — the paper's input, with the
+    /// Corners followed by each corner's motion per step (its slot's change in u and v between
+    /// its two newest detections, across dropouts of up to [`MOTION_GAP`] steps; 0 without two),
+    /// one TCN stream; a corner dropped for up to that many steps is shown where its last
+    /// detection and motion put it (a tracker's prediction). A function of the corner history alone — the paper's input, with the
     /// frame-to-frame differences a motion estimate needs handed to the network instead of left
     /// for it to learn. Meaningful with stable slots (`env.camera.order = "gate"`); u-sorted slots
     /// reshuffle as corners cross. In-process only.
@@ -309,6 +310,9 @@ struct PixelState {
 struct OwnWindows {
     frames: Vec<f32>,
     windows: Vec<f32>,
+    /// `CornersDelta`: each env's last H corner frames as detected (the frames' corner part
+    /// fills dropped detections, so motion is measured on these); empty otherwise.
+    detected: Vec<f32>,
 }
 
 /// Produces an actor's observations from a vec-env (see the module docs).
@@ -349,9 +353,15 @@ impl Observer {
                 }));
             }
             if s.mode() != ObsMode::Corners {
+                let detected = if s.mode() == ObsMode::CornersDelta {
+                    vec![pad; n * cfg.history * cfg.corner_dim()]
+                } else {
+                    Vec::new()
+                };
                 own = Some(OwnWindows {
                     frames: vec![pad; n * frame_dim],
                     windows: vec![pad; n * cfg.history * frame_dim],
+                    detected,
                 });
             }
         }
@@ -408,15 +418,19 @@ impl Observer {
             None if mode == Some(ObsMode::CornersDelta) => {
                 let corners = venv.corner_frames();
                 let c = f / 2;
-                let OwnWindows { frames, windows } = own;
+                let OwnWindows { frames, detected, .. } = own;
                 for (i, frame) in frames.chunks_exact_mut(f).enumerate() {
                     let now = &corners[i * c..(i + 1) * c];
-                    frame[..c].copy_from_slice(now);
-                    // The window still ends at the previous step (it shifts below), so the frame
-                    // DELTA_STEPS back is its slot h − DELTA_STEPS; padding reads as missing.
-                    let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i] || h < DELTA_STEPS;
-                    let back = (i * h + h.saturating_sub(DELTA_STEPS)) * f;
-                    corner_motion(now, &windows[back..back + c], fresh, &mut frame[c..]);
+                    let past = &mut detected[i * h * c..(i + 1) * h * c];
+                    // At an episode's first frame the window still holds the last episode's.
+                    if all_fresh || venv.terminated()[i] || venv.truncated()[i] {
+                        past.fill(pad);
+                    }
+                    let (corner_part, motion) = frame.split_at_mut(c);
+                    corner_motion(now, past, c, motion);
+                    fill_dropped(now, past, motion, corner_part);
+                    past.copy_within(c.., 0);
+                    past[(h - 1) * c..].copy_from_slice(now);
                 }
             }
             None if !extra.is_empty() => {
@@ -474,20 +488,67 @@ impl Observer {
     }
 }
 
-/// Control steps between the two frames a `CornersDelta` frame differences.
-pub const DELTA_STEPS: usize = 4;
+/// The most control steps (50 ms) between a corner's two detections that a `CornersDelta` frame
+/// differences, and between the newer one and now: a corner the detector dropped for a frame or
+/// two keeps its measured motion and is shown where that motion puts it (with 10 % dropout and
+/// no pixel noise, a student given (−1, −1) there instead flew 64 of return where clean corners
+/// gave 119, and 94 with the gap filled; docs/results.md).
+pub const MOTION_GAP: usize = 3;
 
-/// Each corner's change in (u, v) from `before` to `now` (normalised coordinates; a missing corner
-/// is (−1, −1)), into `out`; 0 for a corner missing in either frame, and everywhere when `fresh`
-/// (no previous frame in this episode).
-fn corner_motion(now: &[f32], before: &[f32], fresh: bool, out: &mut [f32]) {
-    for ((o, n), b) in out.chunks_exact_mut(2).zip(now.chunks_exact(2)).zip(before.chunks_exact(2)) {
-        let seen = !fresh && n[0] >= 0.0 && n[1] >= 0.0 && b[0] >= 0.0 && b[1] >= 0.0;
-        if seen {
-            o[0] = n[0] - b[0];
-            o[1] = n[1] - b[1];
+/// A corner missing from `now` but detected within [`MOTION_GAP`] steps in `past` (an env's
+/// detected corner frames, oldest first) is written where its newest detection and `motion` (per
+/// step) put it now, clamped to the image; the others are copied from `now`.
+fn fill_dropped(now: &[f32], past: &[f32], motion: &[f32], out: &mut [f32]) {
+    let c = now.len();
+    let back = past.len() / c.max(1);
+    for k in 0..c / 2 {
+        let (u, v) = (now[2 * k], now[2 * k + 1]);
+        out[2 * k] = u;
+        out[2 * k + 1] = v;
+        if u >= 0.0 && v >= 0.0 {
+            continue;
+        }
+        for j in 1..=MOTION_GAP.min(back) {
+            let p = &past[(back - j) * c + 2 * k..(back - j) * c + 2 * k + 2];
+            if p[0] >= 0.0 && p[1] >= 0.0 {
+                let age = j as f32;
+                out[2 * k] = (p[0] + motion[2 * k] * age).clamp(0.0, 1.0);
+                out[2 * k + 1] = (p[1] + motion[2 * k + 1] * age).clamp(0.0, 1.0);
+                break;
+            }
+        }
+    }
+}
+
+/// Each corner's motion per control step into `out` (a `(du, dv)` pair per corner of `now`):
+/// between its two newest detections in `now` and the frames of `past` (an env's window, oldest
+/// first, `frame` floats each, corners first; empty at an episode's first frame), each at most
+/// [`MOTION_GAP`] steps after the other and the newer at most that far back; 0 if there are no
+/// such two. Missing corners are (−1, −1), as is window padding.
+fn corner_motion(now: &[f32], past: &[f32], frame: usize, out: &mut [f32]) {
+    let back = past.len() / frame.max(1);
+    // corner pair k, `j` steps back (0: now)
+    let at = |j: usize, k: usize| -> Option<[f32; 2]> {
+        let p = if j == 0 {
+            &now[2 * k..2 * k + 2]
+        } else if j <= back {
+            let f0 = (back - j) * frame;
+            &past[f0 + 2 * k..f0 + 2 * k + 2]
         } else {
-            o.fill(0.0);
+            return None;
+        };
+        (p[0] >= 0.0 && p[1] >= 0.0).then(|| [p[0], p[1]])
+    };
+    for (k, o) in out.chunks_exact_mut(2).enumerate() {
+        let newer = (0..=MOTION_GAP).find_map(|j| at(j, k).map(|p| (j, p)));
+        let older = newer.and_then(|(a, _)| (a + 1..=a + MOTION_GAP).find_map(|j| at(j, k).map(|p| (j, p))));
+        match (newer, older) {
+            (Some((a, pa)), Some((b, pb))) => {
+                let steps = (b - a) as f32;
+                o[0] = (pa[0] - pb[0]) / steps;
+                o[1] = (pa[1] - pb[1]) / steps;
+            }
+            _ => o.fill(0.0),
         }
     }
 }
@@ -664,46 +725,69 @@ mod tests {
         assert!(frame[38..].iter().any(|&x| x != 0.0), "the drone turns after three steps");
     }
 
-    /// A corners-delta frame is the corner frame and, per corner, its change over the last
-    /// `DELTA_STEPS` steps: 0 until the episode has that many frames, and wherever the corner is
-    /// missing at either end.
+    /// A corners-delta frame is the corner frame, a dropped corner shown where its newest
+    /// detection (within `MOTION_GAP` steps) and motion put it, and, per corner, its motion per
+    /// step between its two newest detections of this episode, each within `MOTION_GAP` steps of
+    /// the next (and the newer within that of now); 0 without two such detections.
     #[test]
-    fn corners_delta_frames_carry_each_corners_motion_over_the_last_steps() {
-        let env = EnvConfig { student_obs: true, history: 6, max_steps: 9, ..EnvConfig::default() };
+    fn corners_delta_frames_carry_each_corners_motion_between_its_last_detections() {
+        let mut env = EnvConfig { student_obs: true, history: 8, max_steps: 12, ..EnvConfig::default() };
+        env.camera.dropout = 0.3; // gaps of every length up to and beyond the limit
         let obs = StudentObs::new(ObsMode::CornersDelta, None).unwrap();
         let (c, h) = (env.corner_dim(), env.history);
         let f = 2 * c;
         assert_eq!(obs.streams(&env), vec![f]);
-        let n = 3;
+        let n = 4;
         let mut venv = VecEnv::new(&env, n, 5).unwrap();
         let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
         o.begin(&venv).unwrap();
-        // each env's corner frames since its episode began
+        // each env's corner frames since its episode began, newest last
         let mut seen: Vec<Vec<Vec<f32>>> =
             (0..n).map(|i| vec![venv.corner_frames()[i * c..(i + 1) * c].to_vec()]).collect();
         assert!(o.frames(&venv).chunks_exact(f).all(|fr| fr[c..].iter().all(|&d| d == 0.0)), "no motion yet");
-        let (mut moved, mut restarted) = (false, false);
-        for step in 0..14 {
+        let (mut moved, mut bridged, mut restarted, mut filled) = (false, false, false, 0);
+        for step in 0..20 {
             venv.step(&[0.6, 0.3, -0.2, 0.1].repeat(n));
             o.advance(&venv).unwrap();
             for i in 0..n {
                 let frame = &o.frames(&venv)[i * f..(i + 1) * f];
                 let now = &venv.corner_frames()[i * c..(i + 1) * c];
-                assert_eq!(&frame[..c], now, "step {step} env {i}");
                 if venv.terminated()[i] || venv.truncated()[i] {
                     seen[i].clear();
                     restarted = true;
                 }
                 seen[i].push(now.to_vec());
-                let back = seen[i].len().checked_sub(DELTA_STEPS + 1).map(|k| &seen[i][k]);
+                let hist = &seen[i];
                 for k in 0..c / 2 {
-                    let n2 = &now[2 * k..2 * k + 2];
-                    let want = match back.map(|b| &b[2 * k..2 * k + 2]) {
-                        Some(b2) if n2.iter().chain(b2).all(|&x| x >= 0.0) => [n2[0] - b2[0], n2[1] - b2[1]],
+                    let det = |j: usize| {
+                        let fr = hist.get(hist.len().checked_sub(j + 1)?)?;
+                        let p = [fr[2 * k], fr[2 * k + 1]];
+                        (p[0] >= 0.0 && p[1] >= 0.0).then_some(p)
+                    };
+                    let newer = (0..=MOTION_GAP).find_map(|j| det(j).map(|p| (j, p)));
+                    let older = newer
+                        .and_then(|(a, _)| (a + 1..=a + MOTION_GAP).find_map(|j| det(j).map(|p| (j, p))));
+                    let want = match (newer, older) {
+                        (Some((a, pa)), Some((b, pb))) => {
+                            bridged |= b - a > 1 || a > 0;
+                            let steps = (b - a) as f32;
+                            [(pa[0] - pb[0]) / steps, (pa[1] - pb[1]) / steps]
+                        }
                         _ => [0.0, 0.0],
                     };
                     assert_eq!(&frame[c + 2 * k..c + 2 * k + 2], &want, "step {step} env {i} corner {k}");
                     moved |= want != [0.0, 0.0];
+                    // a dropped corner shows where its last detection and motion put it
+                    let shown = match (det(0), (1..=MOTION_GAP).find_map(|j| det(j).map(|p| (j, p)))) {
+                        (Some(p), _) => p,
+                        (None, Some((j, p))) => {
+                            filled += 1;
+                            let at = |x: f32, m: f32| (x + m * j as f32).clamp(0.0, 1.0);
+                            [at(p[0], want[0]), at(p[1], want[1])]
+                        }
+                        (None, None) => [-1.0, -1.0],
+                    };
+                    assert_eq!(&frame[2 * k..2 * k + 2], &shown, "step {step} env {i} corner {k}");
                 }
                 // the window's newest frame is this one
                 let window = &o.actor_obs(&venv)[i * h * f..(i + 1) * h * f];
@@ -711,7 +795,9 @@ mod tests {
             }
         }
         assert!(moved, "some visible corner moved");
-        assert!(restarted, "episodes of 9 steps restart within 14");
+        assert!(bridged, "some motion was measured across a dropped detection");
+        assert!(filled > 0, "some dropped corner was filled in");
+        assert!(restarted, "episodes of 12 steps restart within 20");
     }
 
     #[test]
