@@ -749,15 +749,15 @@ mod tests {
         for step in 0..20 {
             venv.step(&[0.6, 0.3, -0.2, 0.1].repeat(n));
             o.advance(&venv).unwrap();
-            for i in 0..n {
+            for (i, hist) in seen.iter_mut().enumerate() {
                 let frame = &o.frames(&venv)[i * f..(i + 1) * f];
                 let now = &venv.corner_frames()[i * c..(i + 1) * c];
                 if venv.terminated()[i] || venv.truncated()[i] {
-                    seen[i].clear();
+                    hist.clear();
                     restarted = true;
                 }
-                seen[i].push(now.to_vec());
-                let hist = &seen[i];
+                hist.push(now.to_vec());
+                let hist = &*hist;
                 for k in 0..c / 2 {
                     let det = |j: usize| {
                         let fr = hist.get(hist.len().checked_sub(j + 1)?)?;
