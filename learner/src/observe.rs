@@ -73,10 +73,11 @@ pub enum ObsMode {
     /// Corners followed by each corner's motion per step (its slot's change in u and v between
     /// its two newest detections, across dropouts of up to [`MOTION_GAP`] steps; 0 without two),
     /// one TCN stream; a corner dropped for up to that many steps is shown where its last
-    /// detection and motion put it (a tracker's prediction). A function of the corner history alone — the paper's input, with the
-    /// frame-to-frame differences a motion estimate needs handed to the network instead of left
-    /// for it to learn. Meaningful with stable slots (`env.camera.order = "gate"`); u-sorted slots
-    /// reshuffle as corners cross. In-process only.
+    /// detection and motion put it (a tracker's prediction). A function of the corner history
+    /// alone: the paper's input, with the frame-to-frame differences a motion estimate needs
+    /// handed to the network instead of left for it to learn. Meaningful with stable slots
+    /// (`env.camera.order = "gate"`); u-sorted slots shift whenever a corner drops out or enters.
+    /// In-process only.
     CornersDelta,
 }
 
@@ -491,8 +492,8 @@ impl Observer {
 /// The most control steps (50 ms) between a corner's two detections that a `CornersDelta` frame
 /// differences, and between the newer one and now: a corner the detector dropped for a frame or
 /// two keeps its measured motion and is shown where that motion puts it (with 10 % dropout and
-/// no pixel noise, a student given (−1, −1) there instead flew 64 of return where clean corners
-/// gave 119, and 94 with the gap filled; docs/results.md).
+/// no pixel noise, a 1M student shown (−1, −1) there returned 64 where clean corners gave 119,
+/// and 94 with the gap filled; docs/results.md, "Corner motion as an input").
 pub const MOTION_GAP: usize = 3;
 
 /// A corner missing from `now` but detected within [`MOTION_GAP`] steps in `past` (an env's
