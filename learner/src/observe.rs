@@ -427,9 +427,8 @@ impl Observer {
                     if all_fresh || venv.terminated()[i] || venv.truncated()[i] {
                         past.fill(pad);
                     }
-                    let (corner_part, motion) = frame.split_at_mut(c);
-                    corner_motion(now, past, c, motion);
-                    fill_dropped(now, past, motion, corner_part);
+                    let (shown, motion) = frame.split_at_mut(c);
+                    track_corners(now, past, shown, motion);
                     past.copy_within(c.., 0);
                     past[(h - 1) * c..].copy_from_slice(now);
                 }
@@ -496,60 +495,46 @@ impl Observer {
 /// and 94 with the gap filled; docs/results.md, "Corner motion as an input").
 pub const MOTION_GAP: usize = 3;
 
-/// A corner missing from `now` but detected within [`MOTION_GAP`] steps in `past` (an env's
-/// detected corner frames, oldest first) is written where its newest detection and `motion` (per
-/// step) put it now, clamped to the image; the others are copied from `now`.
-fn fill_dropped(now: &[f32], past: &[f32], motion: &[f32], out: &mut [f32]) {
+/// One corner frame of a `CornersDelta` student, from the corners detected `now` and the env's
+/// `past` detected corner frames (oldest first, window padding included; empty or all padding at
+/// an episode's first frame). Per corner: `motion` gets its motion per control step between its two
+/// newest detections, each at most [`MOTION_GAP`] steps after the other and the newer at most that
+/// far back (0 if there are no such two); `shown` gets its detection, or, when it was dropped now
+/// but detected within [`MOTION_GAP`] steps, where that detection and the motion put it (clamped to
+/// the image). Missing corners are (−1, −1).
+fn track_corners(now: &[f32], past: &[f32], shown: &mut [f32], motion: &mut [f32]) {
     let c = now.len();
     let back = past.len() / c.max(1);
-    for k in 0..c / 2 {
-        let (u, v) = (now[2 * k], now[2 * k + 1]);
-        out[2 * k] = u;
-        out[2 * k + 1] = v;
-        if u >= 0.0 && v >= 0.0 {
-            continue;
-        }
-        for j in 1..=MOTION_GAP.min(back) {
-            let p = &past[(back - j) * c + 2 * k..(back - j) * c + 2 * k + 2];
-            if p[0] >= 0.0 && p[1] >= 0.0 {
-                let age = j as f32;
-                out[2 * k] = (p[0] + motion[2 * k] * age).clamp(0.0, 1.0);
-                out[2 * k + 1] = (p[1] + motion[2 * k + 1] * age).clamp(0.0, 1.0);
-                break;
-            }
-        }
-    }
-}
-
-/// Each corner's motion per control step into `out` (a `(du, dv)` pair per corner of `now`):
-/// between its two newest detections in `now` and the frames of `past` (an env's window, oldest
-/// first, `frame` floats each, corners first; empty at an episode's first frame), each at most
-/// [`MOTION_GAP`] steps after the other and the newer at most that far back; 0 if there are no
-/// such two. Missing corners are (−1, −1), as is window padding.
-fn corner_motion(now: &[f32], past: &[f32], frame: usize, out: &mut [f32]) {
-    let back = past.len() / frame.max(1);
-    // corner pair k, `j` steps back (0: now)
+    // corner k's detection `j` steps back (0: now)
     let at = |j: usize, k: usize| -> Option<[f32; 2]> {
         let p = if j == 0 {
             &now[2 * k..2 * k + 2]
         } else if j <= back {
-            let f0 = (back - j) * frame;
+            let f0 = (back - j) * c;
             &past[f0 + 2 * k..f0 + 2 * k + 2]
         } else {
             return None;
         };
         (p[0] >= 0.0 && p[1] >= 0.0).then(|| [p[0], p[1]])
     };
-    for (k, o) in out.chunks_exact_mut(2).enumerate() {
+    for (k, (o, m)) in shown.chunks_exact_mut(2).zip(motion.chunks_exact_mut(2)).enumerate() {
         let newer = (0..=MOTION_GAP).find_map(|j| at(j, k).map(|p| (j, p)));
         let older = newer.and_then(|(a, _)| (a + 1..=a + MOTION_GAP).find_map(|j| at(j, k).map(|p| (j, p))));
         match (newer, older) {
             (Some((a, pa)), Some((b, pb))) => {
                 let steps = (b - a) as f32;
-                o[0] = (pa[0] - pb[0]) / steps;
-                o[1] = (pa[1] - pb[1]) / steps;
+                m[0] = (pa[0] - pb[0]) / steps;
+                m[1] = (pa[1] - pb[1]) / steps;
             }
-            _ => o.fill(0.0),
+            _ => m.fill(0.0),
+        }
+        match newer {
+            Some((a, p)) => {
+                let age = a as f32;
+                o[0] = (p[0] + m[0] * age).clamp(0.0, 1.0);
+                o[1] = (p[1] + m[1] * age).clamp(0.0, 1.0);
+            }
+            None => o.copy_from_slice(&now[2 * k..2 * k + 2]),
         }
     }
 }

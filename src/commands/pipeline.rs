@@ -74,8 +74,8 @@ pub enum ObsArg {
     /// corners, the attitude and the body rates in one TCN stream (a variant, not the paper's
     /// input: what an on-board IMU adds to the camera)
     CornersImu,
-    /// corners and each corner's frame-to-frame motion in one TCN stream (the paper's input with
-    /// the differences precomputed; use with `env.camera.order = "gate"`)
+    /// corners (briefly dropped ones filled in) and each corner's motion per step in one TCN
+    /// stream, computed from the corner history (use with `env.camera.order = "gate"`)
     CornersDelta,
 }
 
