@@ -19,6 +19,8 @@
 //! - [`pipeline`]: teacher → imitation → RL for one track and method, writing a run directory.
 //! - [`encoder_pretrain`]: pretraining the frozen image encoder of pixel students on rendered
 //!   frames of perturbed scripted-pilot flights (regressing gate corners and the next gate's pose).
+//! - [`corner_tracker`]: corner identities across frames for u-sorted corners (a nearest-first
+//!   tracker), so a student can be handed each corner's motion.
 //! - [`observe`]: what an actor network is fed — state, corner windows, or windows of frozen-encoder
 //!   embeddings of rendered frames (pixel students), built the same way for every consumer.
 //! - [`metrics`]: CleanRL-named JSON-lines metrics shared by the phases.
@@ -28,6 +30,7 @@
 
 pub mod best;
 pub mod checkpoint;
+pub mod corner_tracker;
 pub mod encoder_pretrain;
 pub mod error;
 pub mod eval;

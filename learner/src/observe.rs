@@ -20,8 +20,11 @@ use policy::FrameEncoder;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sim::observation::teacher_layout;
-use sim::{BatchScratch, EnvConfig, RenderConfig, Renderer, TEACHER_OBS_DIM, VecEnv, render_batch};
+use sim::{
+    BatchScratch, CornerOrder, EnvConfig, RenderConfig, Renderer, TEACHER_OBS_DIM, VecEnv, render_batch,
+};
 
+use crate::corner_tracker::CornerTracker;
 use crate::error::LearnerError;
 
 /// Floats of the previous action in a `CornersAction` frame.
@@ -70,13 +73,14 @@ pub enum ObsMode {
     /// the paper's vision-only input (a variant). Here the values are the simulator's, without
     /// IMU noise or drift. In-process only.
     CornersImu,
-    /// Corners followed by each corner's motion per step (its slot's change in u and v between
-    /// its two newest detections, across dropouts of up to [`MOTION_GAP`] steps; 0 without two),
-    /// one TCN stream; a corner dropped for up to that many steps is shown where its last
-    /// detection and motion put it (a tracker's prediction). A function of the corner history
-    /// alone: the paper's input, with the frame-to-frame differences a motion estimate needs
-    /// handed to the network instead of left for it to learn. Meaningful with stable slots
-    /// (`env.camera.order = "gate"`); u-sorted slots shift whenever a corner drops out or enters.
+    /// Corners followed by each corner's motion per step (its change in u and v between its two
+    /// newest detections, across dropouts of up to [`MOTION_GAP`] steps; 0 without two), one TCN
+    /// stream; a corner dropped for up to that many steps is shown where its last detection and
+    /// motion put it (a tracker's prediction). A function of the corner history alone: the
+    /// paper's input, with the frame-to-frame differences a motion estimate needs handed to the
+    /// network instead of left for it to learn. In gate order (`env.camera.order = "gate"`) a
+    /// slot is a corner; in the paper's u order, where slots shift whenever a corner drops out or
+    /// enters, a [`CornerTracker`] matches each frame's detections to the last ones.
     /// In-process only.
     CornersDelta,
 }
@@ -311,9 +315,11 @@ struct PixelState {
 struct OwnWindows {
     frames: Vec<f32>,
     windows: Vec<f32>,
-    /// `CornersDelta`: each env's last H corner frames as detected (the frames' corner part
-    /// fills dropped detections, so motion is measured on these); empty otherwise.
+    /// `CornersDelta` in gate order: each env's last H corner frames as detected (the frames'
+    /// corner part fills dropped detections, so motion is measured on these); empty otherwise.
     detected: Vec<f32>,
+    /// `CornersDelta` in u order: each env's corner tracker; empty otherwise.
+    trackers: Vec<CornerTracker>,
 }
 
 /// Produces an actor's observations from a vec-env (see the module docs).
@@ -354,15 +360,18 @@ impl Observer {
                 }));
             }
             if s.mode() != ObsMode::Corners {
-                let detected = if s.mode() == ObsMode::CornersDelta {
-                    vec![pad; n * cfg.history * cfg.corner_dim()]
-                } else {
-                    Vec::new()
-                };
+                let (mut detected, mut trackers) = (Vec::new(), Vec::new());
+                if s.mode() == ObsMode::CornersDelta {
+                    match cfg.camera.order {
+                        CornerOrder::Gate => detected = vec![pad; n * cfg.history * cfg.corner_dim()],
+                        CornerOrder::U => trackers = vec![CornerTracker::new(cfg.camera.slots); n],
+                    }
+                }
                 own = Some(OwnWindows {
                     frames: vec![pad; n * frame_dim],
                     windows: vec![pad; n * cfg.history * frame_dim],
                     detected,
+                    trackers,
                 });
             }
         }
@@ -419,15 +428,23 @@ impl Observer {
             None if mode == Some(ObsMode::CornersDelta) => {
                 let corners = venv.corner_frames();
                 let c = f / 2;
-                let OwnWindows { frames, detected, .. } = own;
+                let OwnWindows { frames, detected, trackers, .. } = own;
                 for (i, frame) in frames.chunks_exact_mut(f).enumerate() {
                     let now = &corners[i * c..(i + 1) * c];
+                    let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i];
+                    let (shown, motion) = frame.split_at_mut(c);
+                    if let Some(tracker) = trackers.get_mut(i) {
+                        if fresh {
+                            tracker.reset();
+                        }
+                        tracker.update(now, shown, motion);
+                        continue;
+                    }
                     let past = &mut detected[i * h * c..(i + 1) * h * c];
                     // At an episode's first frame the window still holds the last episode's.
-                    if all_fresh || venv.terminated()[i] || venv.truncated()[i] {
+                    if fresh {
                         past.fill(pad);
                     }
-                    let (shown, motion) = frame.split_at_mut(c);
                     track_corners(now, past, shown, motion);
                     past.copy_within(c.., 0);
                     past[(h - 1) * c..].copy_from_slice(now);
@@ -719,6 +736,7 @@ mod tests {
     fn corners_delta_frames_carry_each_corners_motion_between_its_last_detections() {
         let mut env = EnvConfig { student_obs: true, history: 8, max_steps: 12, ..EnvConfig::default() };
         env.camera.dropout = 0.3; // gaps of every length up to and beyond the limit
+        env.camera.order = CornerOrder::Gate;
         let obs = StudentObs::new(ObsMode::CornersDelta, None).unwrap();
         let (c, h) = (env.corner_dim(), env.history);
         let f = 2 * c;
@@ -784,6 +802,60 @@ mod tests {
         assert!(bridged, "some motion was measured across a dropped detection");
         assert!(filled > 0, "some dropped corner was filled in");
         assert!(restarted, "episodes of 12 steps restart within 20");
+    }
+
+    /// In the paper's u order, corners-delta frames come from a tracker: on noise-free corners
+    /// each tracked corner's motion is the motion of that corner, as gate order (which knows the
+    /// corners' identities) measures it on the same flight.
+    #[test]
+    fn u_sorted_corners_delta_motion_is_each_corners_own() {
+        let mut u_env = EnvConfig { student_obs: true, history: 4, max_steps: 1000, ..EnvConfig::default() };
+        (u_env.camera.noise_px, u_env.camera.dropout) = (0.0, 0.0);
+        let mut gate_env = u_env.clone();
+        gate_env.camera.order = CornerOrder::Gate;
+        let (n, c) = (4, u_env.corner_dim());
+        let (mut u_venv, mut gate_venv) =
+            (VecEnv::new(&u_env, n, 9).unwrap(), VecEnv::new(&gate_env, n, 9).unwrap());
+        let obs = StudentObs::new(ObsMode::CornersDelta, None).unwrap();
+        let mut o = Observer::new(&ActorInput::Student(obs), &u_venv).unwrap();
+        o.begin(&u_venv).unwrap();
+        let mut before = gate_venv.corner_frames().to_vec();
+        let mut u_before = u_venv.corner_frames().to_vec();
+        let (mut compared, mut moving) = (0, 0);
+        for step in 0..40 {
+            // near hover, turning gently (a tumbling drone's corners jump by a tenth of the image
+            // a step, beyond any tracker's prediction)
+            let a = [-0.2, 0.15 * (step as f32 * 0.3).sin(), 0.05, 0.15 * (step as f32 * 0.2).cos()];
+            u_venv.step(&a.repeat(n));
+            gate_venv.step(&a.repeat(n));
+            o.advance(&u_venv).unwrap();
+            assert_eq!(u_venv.teacher_obs(), gate_venv.teacher_obs(), "the same flight");
+            let gate_now = gate_venv.corner_frames();
+            for i in 0..n {
+                let frame = &o.frames(&u_venv)[i * 2 * c..(i + 1) * 2 * c];
+                let (now, prev) = (&gate_now[i * c..(i + 1) * c], &before[i * c..(i + 1) * c]);
+                for k in 0..c / 2 {
+                    let (p, m) = (&frame[2 * k..2 * k + 2], &frame[c + 2 * k..c + 2 * k + 2]);
+                    if p[0] < 0.0 {
+                        continue;
+                    }
+                    // the same corner in gate order, seen in both frames
+                    let Some(j) = (0..c / 2).find(|&j| now[2 * j..2 * j + 2] == *p) else { continue };
+                    // ... and the previous time also among the u-sorted frame's corners
+                    let u_prev = &u_before[i * c..(i + 1) * c];
+                    if prev[2 * j] < 0.0 || !u_prev.chunks_exact(2).any(|q| q == &prev[2 * j..2 * j + 2]) {
+                        continue;
+                    }
+                    let want = [now[2 * j] - prev[2 * j], now[2 * j + 1] - prev[2 * j + 1]];
+                    assert_eq!(m, &want[..], "step {step} env {i} slot {k} at {p:?}");
+                    compared += 1;
+                    moving += usize::from(want[0].abs() > 1e-3);
+                }
+            }
+            before.copy_from_slice(gate_now);
+            u_before.copy_from_slice(u_venv.corner_frames());
+        }
+        assert!(compared > 1000 && moving > 1000, "{compared} corners compared, {moving} moving");
     }
 
     #[test]

@@ -75,7 +75,7 @@ pub enum ObsArg {
     /// input: what an on-board IMU adds to the camera)
     CornersImu,
     /// corners (briefly dropped ones filled in) and each corner's motion per step in one TCN
-    /// stream, computed from the corner history (use with `env.camera.order = "gate"`)
+    /// stream, computed from the corner history (in u order through a corner tracker)
     CornersDelta,
 }
 
