@@ -15,6 +15,10 @@ use sim::{CornerOrder, EnvConfig, VecEnv};
 
 mod teacher_probe;
 
+/// Corners moving at most this much per step (normalised image units) count as slow: what the
+/// prediction can follow within `MATCH_RADIUS`.
+const SLOW: f32 = 0.05;
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let teacher_probe::ProbeArgs { teacher, track_name: name, track, steps } = teacher_probe::parse()?;
     let noisy = EnvConfig { track: name, student_obs: true, history: 1, ..EnvConfig::default() };
@@ -35,7 +39,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut shown, mut motion) = (vec![0.0f32; c], vec![0.0f32; c]);
         let mut before = ids.corner_frames().to_vec();
         let mut act = vec![0.0f32; n * 4];
-        let (mut compared, mut wrong, mut speed) = (0usize, 0usize, Vec::new());
+        // (true motion per step, whether the tracker's was wrong) of every compared corner
+        let mut compared: Vec<(f32, bool)> = Vec::new();
         for (i, t) in trackers.iter_mut().enumerate() {
             t.update(&seen.corner_frames()[i * c..(i + 1) * c], &mut shown, &mut motion);
         }
@@ -70,20 +75,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         continue;
                     }
                     let want = [now[2 * j] - prev[2 * j], now[2 * j + 1] - prev[2 * j + 1]];
-                    compared += 1;
                     // differencing two noisy detections errs by at most twice the reach
-                    wrong += usize::from((0..2).any(|a| (m[a] - want[a]).abs() > 2.0 * tol[a] + 1e-6));
-                    speed.push((want[0].powi(2) + want[1].powi(2)).sqrt());
+                    let wrong = (0..2).any(|a| (m[a] - want[a]).abs() > 2.0 * tol[a] + 1e-6);
+                    compared.push(((want[0].powi(2) + want[1].powi(2)).sqrt(), wrong));
                 }
             }
             before.copy_from_slice(now_ids);
         }
-        speed.sort_by(f32::total_cmp);
-        let q = |f: f64| speed.get((f * (speed.len().max(1) - 1) as f64) as usize).copied().unwrap_or(0.0);
+        compared.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let n_all = compared.len().max(1);
+        let q = |f: f64| compared.get((f * (n_all - 1) as f64) as usize).map_or(0.0, |c| c.0);
+        let wrong_share =
+            |c: &[(f32, bool)]| 100.0 * c.iter().filter(|c| c.1).count() as f64 / c.len().max(1) as f64;
+        let slow = compared.partition_point(|c| c.0 <= SLOW);
         println!(
-            "{label:12}: {compared} tracked corners compared, {:.2}% with a wrong motion | true motion per step \
-             median {:.4}, 90% {:.4}, 99% {:.4}",
-            100.0 * wrong as f64 / compared.max(1) as f64,
+            "{label:12}: {} tracked corners compared, {:.2}% with a wrong motion ({:.2}% of those moving \
+             ≤ {SLOW} per step, {:.2}% of the faster {:.1}%) | true motion per step median {:.4}, 90% {:.4}, 99% {:.4}",
+            compared.len(),
+            wrong_share(&compared),
+            wrong_share(&compared[..slow]),
+            wrong_share(&compared[slow..]),
+            100.0 * (compared.len() - slow) as f64 / n_all as f64,
             q(0.5),
             q(0.9),
             q(0.99)
