@@ -35,7 +35,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (label, cfg, tol) in [("no noise", &clean, [1e-6, 1e-6]), ("paper noise", &noisy, reach)] {
         let mut seen = VecEnv::with_track(cfg, track.clone(), n, 1)?;
         let mut ids = VecEnv::with_track(&truth, track.clone(), n, 1)?;
-        let mut trackers = vec![CornerTracker::new(c / 2); n];
+        let mut trackers: Vec<_> = (0..n).map(|_| CornerTracker::new(c / 2)).collect();
         let (mut shown, mut motion) = (vec![0.0f32; c], vec![0.0f32; c]);
         let mut before = ids.corner_frames().to_vec();
         let mut act = vec![0.0f32; n * 4];

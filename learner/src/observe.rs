@@ -364,7 +364,10 @@ impl Observer {
                 if s.mode() == ObsMode::CornersDelta {
                     match cfg.camera.order {
                         CornerOrder::Gate => detected = vec![pad; n * cfg.history * cfg.corner_dim()],
-                        CornerOrder::U => trackers = vec![CornerTracker::new(cfg.camera.slots); n],
+                        // one `new` each: a cloned Vec would drop the reserved capacity
+                        CornerOrder::U => {
+                            trackers = (0..n).map(|_| CornerTracker::new(cfg.camera.slots)).collect()
+                        }
                     }
                 }
                 own = Some(OwnWindows {
