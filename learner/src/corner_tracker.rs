@@ -10,7 +10,10 @@
 //! between its two newest detections. The output is the same u-sorted list with each corner's
 //! motion beside it, and a corner dropped for at most [`MOTION_GAP`] steps is shown where its
 //! track predicts it — what `ObsMode::CornersDelta` gives per-gate slots, without knowing which
-//! corner is which.
+//! corner is which. Along the teacher's flight it gives the wrong corner's motion for 4 % of the
+//! tracked corners (7 % with the paper's noise), mostly the fast corners of a gate being passed,
+//! which outrun a constant-velocity prediction (`examples/tracker_accuracy.rs`; docs/results.md,
+//! "Corner motion on the paper's u-sorted corners").
 
 use crate::observe::MOTION_GAP;
 
