@@ -52,6 +52,7 @@ fn malformed_track_file_exits_64_naming_the_key() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(64), "{stderr}");
     assert!(stderr.contains("gates[1].yaw_deg"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -111,6 +112,7 @@ fn render_writes_png_frames() {
     assert_eq!(names, ["frame_00000.png", "frame_00010.png", "frame_00020.png"]);
     let bytes = std::fs::read(dir.join("frame_00010.png")).unwrap();
     assert_eq!(&bytes[1..4], b"PNG");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The run configs users are pointed at (README, deploy/) load and validate as they are.

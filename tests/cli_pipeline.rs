@@ -48,7 +48,6 @@ fn pipeline_writes_a_run_directory_and_resumes_a_finished_run() {
     let refused = bootfly(&["pipeline", "--config", c, "--out", o, "--quiet"]);
     assert_eq!(refused.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&refused.stderr).contains("`out`"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -81,7 +80,6 @@ fn bad_pipeline_configs_exit_64_naming_the_key() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("`student`"));
     let out = bootfly(&["pipeline", "--track", "nowhere", "--print-config"]);
     assert_eq!(out.status.code(), Some(64));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Pixels and corners together (two TCN streams): the run pretrains its encoder first, renders
@@ -150,5 +148,4 @@ fn a_pixel_pipeline_pretrains_its_encoder_and_writes_a_run_directory() {
         bootfly(&["pipeline", "--config", p.to_str().unwrap(), "--out", dir.join("r2").to_str().unwrap()]);
     assert_eq!(refused.status.code(), Some(64), "{}", String::from_utf8_lossy(&refused.stderr));
     assert!(String::from_utf8_lossy(&refused.stderr).contains("`pixels.encoder`"));
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -54,7 +54,6 @@ fn sweep_runs_each_fraction_on_one_teacher_and_writes_csv_and_svg() {
     let again = bootfly(&["sweep", "--il-fractions", "0.5", "--budget", "1k", "--config", c, "--out", o]);
     assert_eq!(again.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&again.stderr).contains("`out`"));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -74,5 +73,4 @@ fn bad_sweep_flags_exit_64_naming_the_flag() {
         assert!(stderr.contains(&format!("`{flag}`")), "{stderr}");
     }
     assert!(!dir.join("out").exists(), "nothing is written for a bad sweep");
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -9,6 +9,8 @@
 //! and copies paths that exist and .dockerignore keeps. deploy/local.sh passes `bash -n`, calls
 //! only real flags, runs a tiny run to the end and stops every process it started on SIGINT.
 
+mod support;
+
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -17,6 +19,7 @@ use std::time::{Duration, Instant};
 
 use serde::Deserialize;
 use serde_yaml::Value;
+use support::temp_dir;
 
 const BIN: &str = env!("CARGO_BIN_EXE_bootfly");
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
@@ -905,13 +908,6 @@ fn tiny_config(dir: &Path, total_steps: u64) -> PathBuf {
     p
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("bootfly-deploy-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
 fn local_sh(args: &[&str]) -> Command {
     let mut c = Command::new("bash");
     c.arg(root().join("deploy/local.sh")).args(["--bin", BIN, "--status-every", "0"]).args(args);
@@ -941,7 +937,7 @@ fn pid_alive(pid: &str) -> bool {
 
 #[test]
 fn local_sh_runs_a_tiny_run_to_the_end_in_separate_processes() {
-    let dir = temp_dir("local");
+    let dir = temp_dir("deploy-local");
     let cfg = tiny_config(&dir, 2048);
     let run = dir.join("run");
     let mut c =
@@ -981,7 +977,7 @@ fn local_sh_runs_a_tiny_run_to_the_end_in_separate_processes() {
 
 #[test]
 fn local_sh_stops_every_process_on_ctrl_c() {
-    let dir = temp_dir("local-int");
+    let dir = temp_dir("deploy-local-int");
     let cfg = tiny_config(&dir, 16 * 32 * 100_000);
     let run = dir.join("run");
     let mut c =
