@@ -120,6 +120,10 @@ pub struct EvalArgs {
     pub max_steps: u32,
     #[arg(long, default_value_t = 1_000_003)]
     pub seed: u64,
+    /// evaluate on each of these seeds (`--trials` each) and pool the trials, e.g. `7,11,12,13,14`
+    /// for the five-seed evaluations of docs/results.md; one summary line per seed
+    #[arg(long, value_delimiter = ',', num_args = 1.., conflicts_with = "seed")]
+    pub seeds: Vec<u64>,
     /// probability that a perception frame is blanked
     #[arg(long, default_value_t = 0.0)]
     pub blackout: f64,
@@ -129,7 +133,7 @@ pub struct EvalArgs {
     /// size of a position jump, m
     #[arg(long, default_value_t = 0.5)]
     pub jump_size: f64,
-    /// also write the report as JSON here
+    /// also write the report as JSON here (with `--seeds`, the pooled report)
     #[arg(long)]
     pub json: Option<PathBuf>,
 }

@@ -18,6 +18,34 @@ fn eval_prints_the_metrics_table() {
     assert!(stdout.lines().any(|l| l.starts_with("MGE [m]")), "{stdout}");
 }
 
+/// `--seeds` runs the protocol once per seed and pools the trials: the pooled report holds exactly
+/// the trials of the single-seed runs, in seed order.
+#[test]
+fn eval_pools_the_trials_of_several_seeds() {
+    let dir = std::env::temp_dir().join(format!("bootfly-eval-seeds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |seeds: (&str, &str), name: &str| -> serde_json::Value {
+        let json = dir.join(name);
+        let base = ["eval", "--track", "kidney", "--trials", "3", "--max-laps", "1", seeds.0, seeds.1];
+        let out = bootfly(&[&base[..], &["--json", json.to_str().unwrap()]].concat());
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+        if seeds.0 == "--seeds" {
+            assert_eq!(stdout.lines().filter(|l| l.starts_with("seed ")).count(), 2, "{stdout}");
+        }
+        serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+    };
+    let pooled = run(("--seeds", "5,9"), "pooled.json");
+    let (a, b) = (run(("--seed", "5"), "a.json"), run(("--seed", "9"), "b.json"));
+    assert_eq!(pooled["trials"], 6);
+    let episodes = |v: &serde_json::Value| v["episodes"].as_array().unwrap().clone();
+    assert_eq!(episodes(&pooled), [episodes(&a), episodes(&b)].concat());
+    assert_ne!(episodes(&a), episodes(&b), "the two seeds fly different starts");
+    let both = bootfly(&["eval", "--seed", "5", "--seeds", "5,9", "--trials", "1"]);
+    assert!(!both.status.success(), "--seed and --seeds together are refused");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The shipped robust SplitS teacher flies a lap through `--policy` (an MLP: the privileged state).
 #[test]
 fn eval_flies_a_trained_teacher() {

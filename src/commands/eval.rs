@@ -8,7 +8,7 @@ use learner::pipeline::ObsMode;
 use learner::{ActorInput, PixelCamera, StudentObs, evaluate_policy};
 use policy::burn::tensor::Device;
 use policy::{NetConfig, Policy};
-use sim::{Disturbances, EnvConfig, EvalConfig, ScriptedPilot, VecEnv};
+use sim::{Disturbances, EnvConfig, EvalConfig, EvalReport, ScriptedPilot, VecEnv};
 
 use crate::cli::{EvalArgs, PilotKind};
 use crate::commands::pipeline::ObsArg;
@@ -89,22 +89,28 @@ fn refuse_imu_noise() -> ConfigError {
     )
 }
 
+/// Flies one protocol run (the pilot or policy is already loaded).
+type Flyer = dyn FnMut(&EvalConfig) -> anyhow::Result<EvalReport>;
+
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let (mut env_cfg, track) = resolve_env(&a.env)?;
-    let eval = EvalConfig {
+    let seeds = if a.seeds.is_empty() { vec![a.seed] } else { a.seeds.clone() };
+    let eval_for = |seed: u64| EvalConfig {
         trials: a.trials,
         max_laps: a.max_laps,
         max_steps: a.max_steps,
-        seed: a.seed,
+        seed,
         disturbances: Disturbances {
             blackout_prob: a.blackout,
             jump_prob: a.jump_prob,
             jump_size: a.jump_size,
         },
     };
+    let eval = eval_for(seeds[0]);
     sim::eval_env_config(&env_cfg, &eval).validate().map_err(ConfigError::from)?;
     let start = std::time::Instant::now();
-    let report = match (&a.policy, a.pilot) {
+    // Each seed is its own protocol run; several are pooled into one report of all their trials.
+    let mut fly: Box<Flyer> = match (&a.policy, a.pilot) {
         (Some(p), _) => {
             let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
             let mut policy = Policy::from_bytes(&bytes, &Device::flex())
@@ -118,17 +124,32 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             if env_cfg.imu_noise.is_on() && !reads_imu {
                 return Err(refuse_imu_noise().into());
             }
-            evaluate_policy(&policy, input, &env_cfg, track.clone(), &eval)?
+            let (env_cfg, track) = (env_cfg.clone(), track.clone());
+            Box::new(move |eval| Ok(evaluate_policy(&policy, input.clone(), &env_cfg, track.clone(), eval)?))
         }
         (None, PilotKind::Scripted) => {
             if env_cfg.imu_noise.is_on() {
                 return Err(refuse_imu_noise().into());
             }
             let pilot = ScriptedPilot::default();
-            sim::evaluate(&env_cfg, track.clone(), &eval, &mut |v: &VecEnv, out: &mut [f32]| {
-                pilot.act_batch(v, out)
-            })?
+            let (env_cfg, track) = (env_cfg.clone(), track.clone());
+            Box::new(move |eval| {
+                Ok(sim::evaluate(&env_cfg, track.clone(), eval, &mut |v: &VecEnv, out: &mut [f32]| {
+                    pilot.act_batch(v, out)
+                })?)
+            })
         }
+    };
+    let report = if seeds.len() == 1 {
+        fly(&eval)?
+    } else {
+        let mut episodes = Vec::new();
+        for &seed in &seeds {
+            let r = fly(&eval_for(seed))?;
+            println!("seed {seed:<8}{}", r.summary());
+            episodes.extend(r.episodes);
+        }
+        EvalReport::from_episodes(episodes)
     };
     let mode = match env_cfg.aero {
         sim::AeroModel::Nominal => "nominal",
@@ -140,7 +161,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     }
     println!("track     {} ({} gates, lap ≈ {:.1} m)", track.name, track.gates.len(), track.lap_length());
     println!("mode      {mode}, TWR {:.2}", sim::Vehicle::new(env_cfg.vehicle.clone())?.thrust_to_weight());
-    println!("trials    {} (≤ {} laps or {} steps)", report.trials, eval.max_laps, eval.max_steps);
+    let over = if seeds.len() > 1 { format!(", pooled over seeds {seeds:?}") } else { String::new() };
+    println!("trials    {} (≤ {} laps or {} steps{over})", report.trials, eval.max_laps, eval.max_steps);
     println!("{:<12}{:>10}", "metric", "value");
     println!("{:<12}{:>9.1}%", "SR", report.success_rate);
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
@@ -148,6 +170,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     println!("{:<12}{:>10}", "LT [s]", opt(report.lap_time));
     println!("{:<12}{:>10}", "LT1 [s]", opt(report.first_lap_time));
     println!("{:<12}{:>10.2}", "laps", report.mean_laps);
+    println!("{:<12}{:>10.2}", "gates", report.mean_gates_passed);
     println!("{:<12}{:>10.1}", "return", report.mean_return);
     for (cause, n) in sim::crash_cause_columns(&report) {
         println!("{:<12}{:>10}", format!("crash:{cause}"), n);
