@@ -163,17 +163,17 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     println!("mode      {mode}, TWR {:.2}", sim::Vehicle::new(env_cfg.vehicle.clone())?.thrust_to_weight());
     let over = if seeds.len() > 1 { format!(", pooled over seeds {seeds:?}") } else { String::new() };
     println!("trials    {} (≤ {} laps or {} steps{over})", report.trials, eval.max_laps, eval.max_steps);
-    println!("{:<12}{:>10}", "metric", "value");
-    println!("{:<12}{:>9.1}%", "SR", report.success_rate);
+    println!("{:<20}{:>10}", "metric", "value");
+    println!("{:<20}{:>9.1}%", "SR", report.success_rate);
     let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".into());
-    println!("{:<12}{:>10}", "MGE [m]", opt(report.mean_gate_error));
-    println!("{:<12}{:>10}", "LT [s]", opt(report.lap_time));
-    println!("{:<12}{:>10}", "LT1 [s]", opt(report.first_lap_time));
-    println!("{:<12}{:>10.2}", "laps", report.mean_laps);
-    println!("{:<12}{:>10.2}", "gates", report.mean_gates_passed);
-    println!("{:<12}{:>10.1}", "return", report.mean_return);
+    println!("{:<20}{:>10}", "MGE [m]", opt(report.mean_gate_error));
+    println!("{:<20}{:>10}", "LT [s]", opt(report.lap_time));
+    println!("{:<20}{:>10}", "LT1 [s]", opt(report.first_lap_time));
+    println!("{:<20}{:>10.2}", "laps", report.mean_laps);
+    println!("{:<20}{:>10.2}", "gates", report.mean_gates_passed);
+    println!("{:<20}{:>10.1}", "return", report.mean_return);
     for (cause, n) in sim::crash_cause_columns(&report) {
-        println!("{:<12}{:>10}", format!("crash:{cause}"), n);
+        println!("{:<20}{:>10}", format!("crash:{cause}"), n);
     }
     // Where the trials crashed: per gate, crashes over attempts (the gates a student cannot see
     // are where it fails; docs/results.md).
