@@ -109,6 +109,7 @@ fn every_method_writes_a_complete_run_directory() {
         assert!(table.rows.iter().all(|r| r.trials == 4));
         let md = std::fs::read_to_string(dir.join("eval.md")).unwrap();
         assert!(md.contains("| policy | SR % | MGE [m] | LT [s]"), "{md}");
+        assert!(md.contains("| laps | ≥ 1 lap % | return |"), "{md}");
         let lines = read_metrics(&dir.join("metrics.jsonl")).unwrap();
         let phases = |p: &str| lines.iter().filter(|l| l.phase == p).count();
         assert_eq!(phases("teacher") > 0, method.needs_teacher(), "{method:?}");

@@ -47,6 +47,11 @@ pub struct EvalReport {
     pub first_lap_time: Option<f64>,
     pub mean_return: f64,
     pub mean_laps: f64,
+    /// % of trials that completed at least one lap. Not SR: the paper's §4.1 calls SR "the ratio
+    /// of completed laps to total trials", which a one-lap reading turns into this number, so it
+    /// is reported beside SR (docs/results.md, "What a lap-based reading of SR gives").
+    #[serde(default)]
+    pub lap_rate: f64,
     pub mean_gates_passed: f64,
     /// trials that ended in each crash cause
     pub crash_causes: BTreeMap<String, usize>,
@@ -82,24 +87,26 @@ impl EvalReport {
             first_lap_time: mean(fl_sum, fl_n),
             mean_return: episodes.iter().map(|e| e.episode_return).sum::<f64>() / n,
             mean_laps: episodes.iter().map(|e| e.laps as f64).sum::<f64>() / n,
+            lap_rate: 100.0 * episodes.iter().filter(|e| e.laps >= 1).count() as f64 / n,
             mean_gates_passed: episodes.iter().map(|e| e.gates_passed as f64).sum::<f64>() / n,
             crash_causes,
             episodes,
         }
     }
 
-    /// A one-line summary: `SR 97.0% | MGE 0.31 m | LT 7.85 s (first 8.90 s) | return 123.4`.
+    /// A one-line summary: `SR 97.0% | MGE 0.31 m | LT 7.85 s (first 8.90 s) | laps … | return …`.
     pub fn summary(&self) -> String {
         let opt =
             |v: Option<f64>, unit: &str| v.map(|x| format!("{x:.2} {unit}")).unwrap_or_else(|| "-".into());
         let crashes: Vec<String> = self.crash_causes.iter().map(|(k, v)| format!("{k}={v}")).collect();
         format!(
-            "SR {:.1}% | MGE {} | LT {} (first {}) | laps {:.2} | return {:.1} | crashes [{}]",
+            "SR {:.1}% | MGE {} | LT {} (first {}) | laps {:.2} (≥ 1 in {:.1}%) | return {:.1} | crashes [{}]",
             self.success_rate,
             opt(self.mean_gate_error, "m"),
             opt(self.lap_time, "s"),
             opt(self.first_lap_time, "s"),
             self.mean_laps,
+            self.lap_rate,
             self.mean_return,
             crashes.join(" ")
         )
@@ -255,5 +262,19 @@ mod tests {
         assert_eq!(r[1], GateRecord { attempts: 2, crashes: 0 });
         assert_eq!(r[2], GateRecord { attempts: 1, crashes: 0 });
         assert!(gate_records(&report, 0).is_empty());
+    }
+
+    #[test]
+    fn lap_rate_counts_trials_with_a_lap_whether_or_not_they_crashed() {
+        let lapped = |laps, outcome| EpisodeStats { laps, ..episode(3 * laps, outcome) };
+        let report = EvalReport::from_episodes(vec![
+            lapped(1, Outcome::Crashed(CrashCause::GateRim)),
+            lapped(2, Outcome::Crashed(CrashCause::Ground)),
+            lapped(0, Outcome::TimeLimit),
+            lapped(0, Outcome::Crashed(CrashCause::GateRim)),
+        ]);
+        assert_eq!(report.lap_rate, 50.0);
+        assert_eq!(report.success_rate, 25.0);
+        assert_eq!(report.mean_laps, 0.75);
     }
 }

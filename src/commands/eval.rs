@@ -170,6 +170,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     println!("{:<20}{:>10}", "LT [s]", opt(report.lap_time));
     println!("{:<20}{:>10}", "LT1 [s]", opt(report.first_lap_time));
     println!("{:<20}{:>10.2}", "laps", report.mean_laps);
+    println!("{:<20}{:>9.1}%", "≥ 1 lap", report.lap_rate);
     println!("{:<20}{:>10.2}", "gates", report.mean_gates_passed);
     println!("{:<20}{:>10.1}", "return", report.mean_return);
     for (cause, n) in sim::crash_cause_columns(&report) {

@@ -26,6 +26,9 @@ pub struct EvalRow {
     pub lap_time: Option<f64>,
     pub first_lap_time: Option<f64>,
     pub mean_laps: f64,
+    /// % of trials with at least one lap (not SR; `sim::EvalReport::lap_rate`)
+    #[serde(default)]
+    pub lap_rate: f64,
     pub mean_return: f64,
     pub crash_causes: BTreeMap<String, usize>,
 }
@@ -40,6 +43,7 @@ impl EvalRow {
             lap_time: r.lap_time,
             first_lap_time: r.first_lap_time,
             mean_laps: r.mean_laps,
+            lap_rate: r.lap_rate,
             mean_return: r.mean_return,
             crash_causes: r.crash_causes.clone(),
         }
@@ -70,18 +74,19 @@ impl EvalTable {
             self.protocol.max_laps,
             self.protocol.max_steps
         );
-        s += "| policy | SR % | MGE [m] | LT [s] | first lap [s] | laps | return | crashes |\n";
-        s += "| --- | --- | --- | --- | --- | --- | --- | --- |\n";
+        s += "| policy | SR % | MGE [m] | LT [s] | first lap [s] | laps | ≥ 1 lap % | return | crashes |\n";
+        s += "| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
         for r in &self.rows {
             let crashes: Vec<String> = r.crash_causes.iter().map(|(k, v)| format!("{k} {v}")).collect();
             s += &format!(
-                "| {} | {:.1} | {} | {} | {} | {:.2} | {:.1} | {} |\n",
+                "| {} | {:.1} | {} | {} | {} | {:.2} | {:.1} | {:.1} | {} |\n",
                 r.policy,
                 r.success_rate,
                 opt(r.mean_gate_error, 3),
                 opt(r.lap_time, 2),
                 opt(r.first_lap_time, 2),
                 r.mean_laps,
+                r.lap_rate,
                 r.mean_return,
                 if crashes.is_empty() { "-".into() } else { crashes.join(", ") }
             );
