@@ -83,11 +83,15 @@ pub enum ObsMode {
     /// enters, a [`CornerTracker`] matches each frame's detections to the last ones.
     /// In-process only.
     CornersDelta,
+    /// The embedding followed by its change since the last frame (0 at an episode's first
+    /// frame), one TCN stream: `CornersDelta`'s motion for the pixel student, a function of the
+    /// embedding history alone. Not the paper's input (a variant). In-process only.
+    PixelsDelta,
 }
 
 impl ObsMode {
     pub fn uses_pixels(self) -> bool {
-        matches!(self, ObsMode::Pixels | ObsMode::Both)
+        matches!(self, ObsMode::Pixels | ObsMode::Both | ObsMode::PixelsDelta)
     }
 
     /// Window slots before an episode's first frame. Corners pad with −1 (an empty corner slot,
@@ -96,7 +100,7 @@ impl ObsMode {
     /// unambiguous there, and one value keeps the dataset's padding a single number.
     pub fn pad(self) -> f32 {
         match self {
-            ObsMode::Pixels | ObsMode::State => 0.0,
+            ObsMode::Pixels | ObsMode::PixelsDelta | ObsMode::State => 0.0,
             ObsMode::Corners
             | ObsMode::Both
             | ObsMode::CornersAction
@@ -119,9 +123,12 @@ impl ObsMode {
             ObsMode::CornersVelocity => &[MOTION],
             ObsMode::CornersOdometry => &[ODOMETRY],
             ObsMode::CornersImu => &[teacher_layout::ROTATION, teacher_layout::BODY_RATES],
-            ObsMode::Corners | ObsMode::Pixels | ObsMode::Both | ObsMode::State | ObsMode::CornersDelta => {
-                &[]
-            }
+            ObsMode::Corners
+            | ObsMode::Pixels
+            | ObsMode::Both
+            | ObsMode::State
+            | ObsMode::CornersDelta
+            | ObsMode::PixelsDelta => &[],
         }
     }
 
@@ -247,6 +254,7 @@ impl StudentObs {
         match self.mode {
             ObsMode::Corners => env.corner_dim(),
             ObsMode::Pixels => embed,
+            ObsMode::PixelsDelta => 2 * embed,
             ObsMode::Both => env.corner_dim() + embed,
             ObsMode::State => TEACHER_OBS_DIM,
             ObsMode::CornersAction
@@ -419,13 +427,28 @@ impl Observer {
                 render_batch(&px.renderer, venv.envs(), &mut px.scratch, &mut px.rgb);
                 encode_parallel(px.encoder.as_ref(), &px.rgb, &mut px.embed)?;
                 let e = px.encoder.embed_dim();
-                let c = f - e;
-                let corners = venv.corner_frames();
-                for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
-                    if px.with_corners {
-                        frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
+                if mode == Some(ObsMode::PixelsDelta) {
+                    for (i, (frame, window)) in
+                        own.frames.chunks_exact_mut(f).zip(own.windows.chunks_exact(h * f)).enumerate()
+                    {
+                        let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i];
+                        let (now, change) = frame.split_at_mut(e);
+                        now.copy_from_slice(&px.embed[i * e..(i + 1) * e]);
+                        // the window's newest frame is still the last step's
+                        let last = &window[(h - 1) * f..(h - 1) * f + e];
+                        for ((d, n), l) in change.iter_mut().zip(now.iter()).zip(last) {
+                            *d = if fresh { 0.0 } else { n - l };
+                        }
                     }
-                    frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
+                } else {
+                    let c = f - e;
+                    let corners = venv.corner_frames();
+                    for (i, frame) in own.frames.chunks_exact_mut(f).enumerate() {
+                        if px.with_corners {
+                            frame[..c].copy_from_slice(&corners[i * c..(i + 1) * c]);
+                        }
+                        frame[c..].copy_from_slice(&px.embed[i * e..(i + 1) * e]);
+                    }
                 }
             }
             None if mode == Some(ObsMode::CornersDelta) => {
@@ -587,16 +610,22 @@ mod tests {
     }
 
     /// A pixel window is the encoder's output for the frames the env's camera saw, newest last,
-    /// padded at episode starts; "both" puts the env's corner frame before the embedding.
+    /// padded at episode starts; "both" puts the env's corner frame before the embedding, and
+    /// "pixels-delta" the embedding's change since the last step (0 at a start) after it.
     #[test]
     fn pixel_windows_hold_the_encoded_camera_frames_and_restart_with_episodes() {
         let h = 3;
         let env = EnvConfig { student_obs: true, history: h, max_steps: 4, ..EnvConfig::default() };
         let cam = camera();
-        for mode in [ObsMode::Pixels, ObsMode::Both] {
+        for mode in [ObsMode::Pixels, ObsMode::Both, ObsMode::PixelsDelta] {
             let obs = StudentObs::new(mode, Some(cam.clone())).unwrap();
             let f = obs.frame_dim(&env);
-            assert_eq!(f, 16 + if mode == ObsMode::Both { 32 } else { 0 });
+            let extra = match mode {
+                ObsMode::Both => 32,
+                ObsMode::PixelsDelta => 16,
+                _ => 0,
+            };
+            assert_eq!(f, 16 + extra);
             let mut venv = VecEnv::new(&env, 3, 7).unwrap();
             let mut o = Observer::new(&ActorInput::Student(obs.clone()), &venv).unwrap();
             o.begin(&venv).unwrap();
@@ -604,17 +633,29 @@ mod tests {
             let mut rgb = vec![0u8; renderer.frame_len()];
             let mut expect = vec![0.0f32; 16];
             let mut history: Vec<Vec<Vec<f32>>> = vec![Vec::new(); 3];
+            let mut last_embed = vec![vec![0.0f32; 16]; 3];
+            let mut moved = false;
             for step in 0..6 {
                 for (i, env_i) in venv.envs().iter().enumerate() {
                     renderer.render_env(&mut sim::RenderScratch::new(), env_i, &mut rgb);
                     cam.encoder().encode(&rgb, 1, &mut expect).unwrap();
+                    let restarted = step == 0 || venv.terminated()[i] || venv.truncated()[i];
                     let mut frame = Vec::new();
                     if mode == ObsMode::Both {
                         frame.extend_from_slice(&venv.corner_frames()[i * 32..(i + 1) * 32]);
                     }
                     frame.extend_from_slice(&expect);
-                    assert_eq!(&o.frames(&venv)[i * f..(i + 1) * f], frame.as_slice(), "step {step} env {i}");
-                    let restarted = step == 0 || venv.terminated()[i] || venv.truncated()[i];
+                    if mode == ObsMode::PixelsDelta {
+                        for (n, l) in expect.iter().zip(&last_embed[i]) {
+                            frame.push(if restarted { 0.0 } else { n - l });
+                        }
+                        moved |= frame[16..].iter().any(|d| *d != 0.0);
+                        last_embed[i].copy_from_slice(&expect);
+                    }
+                    let got = &o.frames(&venv)[i * f..(i + 1) * f];
+                    for (g, w) in got.iter().zip(&frame) {
+                        assert!((g - w).abs() < 1e-5, "step {step} env {i}: frame {g} vs {w}");
+                    }
                     if restarted {
                         history[i].clear();
                     }
@@ -633,6 +674,7 @@ mod tests {
             }
             // max_steps 4: every env restarted within the 6 steps.
             assert!(history.iter().all(|h| h.len() < 6));
+            assert_eq!(moved, mode == ObsMode::PixelsDelta, "{mode:?}: the camera's frames changed");
         }
     }
 

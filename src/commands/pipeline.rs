@@ -77,6 +77,9 @@ pub enum ObsArg {
     /// corners (briefly dropped ones filled in) and each corner's motion per step in one TCN
     /// stream, computed from the corner history (in u order through a corner tracker)
     CornersDelta,
+    /// embeddings and their change since the last frame in one TCN stream (a variant: the pixel
+    /// student's counterpart of corners-delta)
+    PixelsDelta,
 }
 
 impl From<ObsArg> for ObsMode {
@@ -91,6 +94,7 @@ impl From<ObsArg> for ObsMode {
             ObsArg::CornersOdometry => ObsMode::CornersOdometry,
             ObsArg::CornersImu => ObsMode::CornersImu,
             ObsArg::CornersDelta => ObsMode::CornersDelta,
+            ObsArg::PixelsDelta => ObsMode::PixelsDelta,
         }
     }
 }

@@ -216,7 +216,7 @@ impl PipelineConfig {
             tcn.streams = want;
             let defaults = [tcn.with_default_layout(false), tcn.with_default_layout(true)];
             if defaults.iter().any(|d| tcn.same_layout(d)) {
-                *tcn = tcn.with_default_layout(mode == ObsMode::Pixels);
+                *tcn = tcn.with_default_layout(matches!(mode, ObsMode::Pixels | ObsMode::PixelsDelta));
             }
         }
     }
@@ -227,6 +227,7 @@ impl PipelineConfig {
         match self.obs {
             ObsMode::Corners => vec![corners],
             ObsMode::Pixels => vec![embed],
+            ObsMode::PixelsDelta => vec![2 * embed],
             ObsMode::Both => vec![corners, embed],
             ObsMode::State => vec![sim::TEACHER_OBS_DIM],
             ObsMode::CornersDelta => vec![2 * corners],
