@@ -32,7 +32,7 @@ fn policy_input(
             StudentObs::from_encoder_artifact(m, &bytes, &Device::flex())?
         }
         (m, None) if m.uses_pixels() => {
-            bail!("--obs pixels and --obs both need --encoder (the student's frozen encoder)")
+            bail!("--obs pixels, both and pixels-delta need --encoder (the student's frozen encoder)")
         }
         (m, _) => StudentObs::new(m, None)?,
     };
