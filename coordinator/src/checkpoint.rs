@@ -34,6 +34,9 @@ pub struct SavedEval {
     pub mean_gate_error: Option<f64>,
     pub mean_lap_time: Option<f64>,
     pub mean_return: f64,
+    /// absent in states saved before it was measured
+    #[serde(default)]
+    pub lap_rate: f64,
     pub unix_time_ms: u64,
 }
 
@@ -49,6 +52,7 @@ impl From<&Evaluation> for SavedEval {
             mean_gate_error: finite(e.mean_gate_error),
             mean_lap_time: finite(e.mean_lap_time),
             mean_return: e.mean_return,
+            lap_rate: e.lap_rate,
             unix_time_ms: e.unix_time_ms,
         }
     }
@@ -65,6 +69,7 @@ impl From<&SavedEval> for Evaluation {
             mean_gate_error: e.mean_gate_error.unwrap_or(f64::NAN),
             mean_lap_time: e.mean_lap_time.unwrap_or(f64::NAN),
             mean_return: e.mean_return,
+            lap_rate: e.lap_rate,
             unix_time_ms: e.unix_time_ms,
         }
     }
@@ -121,6 +126,7 @@ mod tests {
             policy_version: 7,
             mean_gate_error: f64::NAN,
             mean_lap_time: 7.5,
+            lap_rate: 42.5,
             ..Default::default()
         };
         let s = CoordinatorState {
@@ -134,7 +140,11 @@ mod tests {
         assert_eq!(back, s);
         let e2 = Evaluation::from(&back.evals[0]);
         assert!(e2.mean_gate_error.is_nan());
-        assert_eq!((e2.policy_version, e2.mean_lap_time), (7, 7.5));
+        assert_eq!((e2.policy_version, e2.mean_lap_time, e2.lap_rate), (7, 7.5, 42.5));
+        // a state saved before the lap rate was measured still loads
+        let mut old = serde_json::to_value(&back.evals[0]).unwrap();
+        old.as_object_mut().unwrap().remove("lap_rate");
+        assert_eq!(serde_json::from_value::<SavedEval>(old).unwrap().lap_rate, 0.0);
         assert_eq!(mcap_path(&dir, 0).file_name().unwrap(), "run.mcap");
         assert_eq!(mcap_path(&dir, 2).file_name().unwrap(), "run.2.mcap");
         std::fs::write(state_path(&dir), "{not json").unwrap();

@@ -89,6 +89,7 @@ pub async fn evaluate(
         mean_gate_error: report.mean_gate_error.unwrap_or(f64::NAN),
         mean_lap_time: report.lap_time.unwrap_or(f64::NAN),
         mean_return: report.mean_return,
+        lap_rate: report.lap_rate,
         unix_time_ms: crate::run::unix_ms(),
     };
     Ok(Evaluated { evaluation, flights, weights, selection })
@@ -99,6 +100,6 @@ pub fn eval_json(e: &Evaluation) -> serde_json::Value {
     json!({
         "phase": phase_name(e.phase()), "policy_version": e.policy_version, "at_samples": e.at_samples,
         "episodes": e.episodes, "success_rate": e.success_rate, "mean_gate_error": finite(e.mean_gate_error),
-        "mean_lap_time": finite(e.mean_lap_time), "mean_return": e.mean_return,
+        "mean_lap_time": finite(e.mean_lap_time), "mean_return": e.mean_return, "lap_rate": e.lap_rate,
     })
 }

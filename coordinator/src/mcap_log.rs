@@ -22,7 +22,7 @@ pub const STATUS_SCHEMA: (&str, &str) = (
 );
 pub const EVAL_SCHEMA: (&str, &str) = (
     "bootfly.Evaluation",
-    r#"{"type":"object","properties":{"phase":{"type":"string"},"policy_version":{"type":"integer"},"at_samples":{"type":"integer"},"success_rate":{"type":"number"},"mean_gate_error":{"type":"number"},"mean_lap_time":{"type":"number"},"mean_return":{"type":"number"}}}"#,
+    r#"{"type":"object","properties":{"phase":{"type":"string"},"policy_version":{"type":"integer"},"at_samples":{"type":"integer"},"success_rate":{"type":"number"},"mean_gate_error":{"type":"number"},"mean_lap_time":{"type":"number"},"mean_return":{"type":"number"},"lap_rate":{"type":"number"}}}"#,
 );
 
 pub struct RunLog {

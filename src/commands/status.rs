@@ -45,10 +45,11 @@ pub fn render(s: &RunStatus) -> String {
             if x.is_finite() { format!("{x:.digits$} {unit}") } else { "-".into() }
         };
         out += &format!(
-            "  last eval (v{} at {}): SR {:.1}%  MGE {}  LT {}  return {:.1}\n",
+            "  last eval (v{} at {}): SR {:.1}%  ≥ 1 lap {:.1}%  MGE {}  LT {}  return {:.1}\n",
             e.policy_version,
             e.at_samples,
             e.success_rate,
+            e.lap_rate,
             or_dash(e.mean_gate_error, 3, "m"),
             or_dash(e.mean_lap_time, 2, "s"),
             e.mean_return

@@ -207,8 +207,9 @@ impl PipelineConfig {
     /// Changes what the student sees, and its TCN streams to match: corners (32 floats a frame),
     /// the encoder's embedding (`pixels.pretrain.embed` wide; a given encoder artifact is checked
     /// against it when loaded), or both, each through its own TCN stream. A TCN still in one of
-    /// the default layouts takes the new input's (pixels alone: no per-frame first layer, see
-    /// [`policy::TcnConfig::with_default_layout`]); a layout set by hand is kept.
+    /// the default layouts takes the new input's (embeddings alone, with or without their change:
+    /// no per-frame first layer, see [`policy::TcnConfig::with_default_layout`]); a layout set by
+    /// hand is kept.
     pub fn set_obs(&mut self, mode: ObsMode) {
         self.obs = mode;
         let want = self.student_streams();
