@@ -227,8 +227,8 @@ impl StudentObs {
         Self::from_encoder_artifact(ObsMode::Pixels, artifact, device)
     }
 
-    /// `mode` (a pixel mode: `Pixels`, `Both` or `PixelsDelta`) through the default scene at the resolution of
-    /// the frozen encoder in `artifact`.
+    /// `mode` (a pixel mode: `Pixels`, `Both` or `PixelsDelta`) through the default scene at the
+    /// resolution of the frozen encoder in `artifact`.
     pub fn from_encoder_artifact(
         mode: ObsMode,
         artifact: &[u8],
