@@ -59,6 +59,7 @@ fn bad_pipeline_configs_exit_64_naming_the_key() {
             "rl.adaptive.interval",
         ),
         (tiny_toml().replace("[il]\n", "[il]\nbogus_knob = 1\n"), "il.bogus_knob"),
+        (tiny_toml().replace("[il.rollin]\nprob = 0.0", "[il.rollin]\nprob = 1.5"), "il.rollin.prob"),
     ];
     for (text, key) in cases {
         assert!(text != tiny_toml(), "the edit for {key} must apply");

@@ -16,7 +16,7 @@
 
 use std::sync::Arc;
 
-use learner::imitation::Expert;
+use learner::imitation::{Expert, Mixer, RollIn};
 use learner::{ActorInput, Observer, RolloutBatch, RolloutSource, StudentObs, VecEnvSource};
 use policy::Policy;
 use proto::v1::Assignment;
@@ -34,6 +34,8 @@ pub struct Snapshot {
     /// Phase IL: the labeller and β.
     pub teacher: Option<Arc<Policy>>,
     pub beta: f64,
+    /// Phase IL: the teacher's roll-in at the start of episodes.
+    pub rollin: RollIn,
 }
 
 /// The β-mixture's envs (phase IL).
@@ -47,6 +49,8 @@ pub struct MixedEnvs {
     observer: Observer,
     /// Who acts: one draw per env per step.
     pub rng: Rng,
+    /// The β coin and roll-in of the round, made at its first rollout (a round has one β).
+    mixer: Option<Mixer>,
     /// The student version the envs were started for.
     version: Option<u64>,
     labels: Vec<f32>,
@@ -78,6 +82,7 @@ impl MixedEnvs {
             observer,
             rng: Rng::derive(seed, 0xda99),
             version: None,
+            mixer: None,
             labels: vec![0.0; n * 4],
             student: vec![0.0; n * 4],
             actions: vec![0.0; n * 4],
@@ -94,13 +99,13 @@ impl MixedEnvs {
         Ok(())
     }
 
-    /// `t_len` steps of the mixture of `teacher` (probability `beta`) and `student`, into a
-    /// labelled frame batch.
+    /// `t_len` steps of the mixture of `teacher` (probability `beta`, and during `rollin`) and
+    /// `student`, into a labelled frame batch.
     pub fn rollout(
         &mut self,
         teacher: &Expert,
         student: &Policy,
-        beta: f64,
+        (beta, rollin): (f64, RollIn),
         t_len: usize,
         tag: BatchTag,
     ) -> Result<BatchData, ActorError> {
@@ -111,12 +116,11 @@ impl MixedEnvs {
             b.history_context.extend_from_slice(&w[e * h * f..(e * h + h - 1) * f]);
         }
         let mut labels = Vec::with_capacity(t_len * n * 4);
+        let mixer = self.mixer.get_or_insert_with(|| Mixer::new(n, beta, rollin, self.seed));
         for _ in 0..t_len {
             teacher.label(&self.venv, &mut self.labels);
             b.obs.extend_from_slice(self.observer.frames(&self.venv));
-            for a in self.acted.iter_mut() {
-                *a = self.rng.bernoulli(beta);
-            }
+            mixer.choose(&mut self.rng, &mut self.acted);
             if self.acted.iter().any(|t| !t) {
                 student.mean_actions(self.observer.actor_obs(&self.venv), n, &mut self.student)?;
             }
@@ -131,6 +135,7 @@ impl MixedEnvs {
             b.rewards.extend_from_slice(self.venv.rewards());
             b.terminated.extend_from_slice(self.venv.terminated());
             b.truncated.extend_from_slice(self.venv.truncated());
+            mixer.end_step(self.venv.terminated(), self.venv.truncated());
             self.finished.clear();
             self.venv.drain_episodes_into(&mut self.finished);
             b.episodes.extend(self.finished.iter().map(|s| EpisodeSummary {
@@ -255,7 +260,7 @@ impl Worker {
                     m.restart(snap.version)?;
                 }
                 let expert = Expert::Learned(Box::new((**teacher).clone()));
-                m.rollout(&expert, &snap.policy, snap.beta, self.t_len, tag)
+                m.rollout(&expert, &snap.policy, (snap.beta, snap.rollin), self.t_len, tag)
             }
             Envs::Source(src) => {
                 src.set_policy(&snap.policy, snap.version)?;
@@ -415,7 +420,9 @@ mod tests {
         let teacher = Expert::Scripted(sim::ScriptedPilot::default());
         let mut m = MixedEnvs::new(env.clone(), StudentObs::corners(), track.clone(), n, 9).unwrap();
         m.rng = Rng::new(4);
-        let b = m.rollout(&teacher, &student, 0.5, t, tag()).unwrap();
+        // With a roll-in too: the actor draws it as the in-process collector does.
+        let rollin = RollIn { prob: 0.5, max_steps: 20 };
+        let b = m.rollout(&teacher, &student, (0.5, rollin), t, tag()).unwrap();
         let spec = CollectSpec {
             env: &env,
             obs: &StudentObs::corners(),
@@ -424,6 +431,7 @@ mod tests {
             steps_per_env: t,
             env_seed: 9,
             beta: 0.5,
+            rollin,
             record_executed: true,
             aux_labels: false,
         };

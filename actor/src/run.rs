@@ -6,6 +6,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
+use learner::imitation::RollIn;
 use policy::Policy;
 use policy::burn::tensor::Device;
 use proto::Phase;
@@ -170,6 +171,7 @@ fn decode(snap: &proto::v1::PolicySnapshot, device: &Device) -> Result<Snapshot,
         policy: Arc::new(policy),
         teacher,
         beta: snap.teacher_execute_prob,
+        rollin: RollIn { prob: snap.teacher_rollin_prob, max_steps: snap.teacher_rollin_max_steps },
     })
 }
 

@@ -30,6 +30,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         steps_per_env: steps,
         env_seed: 5,
         beta: 0.0,
+        rollin: learner::imitation::RollIn::default(),
         record_executed: true,
         aux_labels: false,
     };

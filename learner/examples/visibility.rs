@@ -33,6 +33,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         steps_per_env: steps,
         env_seed: 1,
         beta: 1.0,
+        rollin: learner::imitation::RollIn::default(),
         record_executed: false,
         aux_labels: false,
     };

@@ -13,6 +13,7 @@ use crate::error::LearnerError;
 use crate::imitation::aux_target;
 use crate::imitation::dataset::{EpisodeRecorder, FrameDataset};
 use crate::imitation::expert::Expert;
+use crate::imitation::mixer::{Mixer, RollIn};
 use crate::observe::{ActorInput, Observer, StudentObs};
 
 /// What one collection pass did.
@@ -45,6 +46,8 @@ pub struct CollectSpec<'a> {
     pub steps_per_env: usize,
     pub env_seed: u64,
     pub beta: f64,
+    /// The teacher's roll-in at the start of episodes (off: the β-mixture from the first step).
+    pub rollin: RollIn,
     pub record_executed: bool,
     /// Append the auxiliary odometry targets to every label ([`aux_target::write_labels`]).
     pub aux_labels: bool,
@@ -115,6 +118,7 @@ pub fn collect(
     let mut wide_labels = vec![0.0f32; if spec.aux_labels { n * label_dim } else { 0 }];
     let mut windows = Vec::with_capacity(n * spec.obs.window_dim(env));
     let mut acted = vec![false; n];
+    let mut mixer = Mixer::new(n, spec.beta, spec.rollin, spec.env_seed);
     for _ in 0..spec.steps_per_env {
         teacher.label(&venv, &mut labels);
         let stored = if spec.aux_labels {
@@ -124,9 +128,7 @@ pub fn collect(
             &labels
         };
         let idx = rec.record(&mut data, observer.frames(&venv), stored);
-        for a in acted.iter_mut() {
-            *a = rng.bernoulli(spec.beta);
-        }
+        mixer.choose(rng, &mut acted);
         if let Some(s) = student
             && acted.iter().any(|t| !t)
         {
@@ -144,6 +146,7 @@ pub fn collect(
         venv.step(&actions);
         observer.advance(&venv)?;
         rec.end_step(venv.terminated(), venv.truncated());
+        mixer.end_step(venv.terminated(), venv.truncated());
         venv.drain_episodes_into(&mut out.episodes);
     }
     out.data = data;
@@ -188,6 +191,7 @@ mod tests {
             steps_per_env: steps,
             env_seed: 9,
             beta,
+            rollin: RollIn::default(),
             record_executed: true,
             aux_labels: false,
         };
@@ -228,6 +232,16 @@ mod tests {
         let bc = collect(&CollectSpec { beta: 1.0, ..spec }, &expert, None, &mut Rng::new(4)).unwrap();
         assert_eq!(bc.teacher_fraction(), 1.0);
         assert!(collect(&CollectSpec { beta: 0.5, ..spec }, &expert, None, &mut Rng::new(4)).is_err());
+        // A one-step roll-in on every episode with β = 0: the teacher acts on each env's first
+        // step and on the first step after each episode ended, and never otherwise.
+        let rollin = RollIn { prob: 1.0, max_steps: 1 };
+        let ri =
+            collect(&CollectSpec { beta: 0.0, rollin, ..spec }, &expert, Some(&student), &mut Rng::new(4))
+                .unwrap();
+        let teacher_steps = ri.teacher_acted.iter().filter(|t| **t).count();
+        assert!(ri.teacher_acted[..n].iter().all(|t| *t), "every env's first step is rolled in");
+        assert!(!ri.episodes.is_empty(), "episodes of 50 steps end in 100");
+        assert!((n..=n + ri.episodes.len()).contains(&teacher_steps), "{teacher_steps} teacher steps");
         // The scripted pilot labels too; with β = 1 its rollouts are its own flights.
         let pilot = Expert::Scripted(sim::ScriptedPilot::default());
         let sp = collect(

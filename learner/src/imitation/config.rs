@@ -4,6 +4,7 @@ use serde::{Deserialize, Serialize};
 use sim::EvalConfig;
 
 use crate::error::LearnerError;
+use crate::imitation::mixer::RollIn;
 use crate::imitation::schedule::{BetaSchedule, LinearThenConstant};
 
 /// Which imitation algorithm.
@@ -54,6 +55,9 @@ pub struct ImitationConfig {
     pub rounds: usize,
     /// β_i of DAgger (ignored by BC).
     pub beta: BetaSchedule,
+    /// The teacher flies the first steps of some episodes before the β-mixture takes over
+    /// (`[il.rollin]`, off by default; see `imitation::mixer`).
+    pub rollin: RollIn,
     /// Training passes, in units of `total_steps` samples (see above).
     pub epochs: f64,
     pub batch_size: usize,
@@ -99,6 +103,7 @@ impl Default for ImitationConfig {
             num_envs: 64,
             rounds: 10,
             beta: BetaSchedule::default(),
+            rollin: RollIn::default(),
             epochs: 4.0,
             batch_size: 512,
             lr_start: 1e-3,
@@ -150,6 +155,7 @@ impl ImitationConfig {
         if !self.beta.is_valid() {
             return bad("il.beta", "initial, decay and min must be in [0, 1]");
         }
+        self.rollin.validate()?;
         if !(self.epochs.is_finite() && self.epochs >= 0.0) {
             return bad("il.epochs", "must be ≥ 0");
         }

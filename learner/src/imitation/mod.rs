@@ -4,6 +4,8 @@
 //! - [`expert`]: the labeller — a Phase I teacher or the scripted pilot.
 //! - [`collect`](mod@collect): β-mixed rollouts (teacher with probability β per env per step,
 //!   student otherwise), always labelled with the teacher's action.
+//! - [`mixer`]: who flies each env and step — the β coin, and the optional teacher roll-in at
+//!   the start of episodes.
 //! - [`trainer`]: MSE regression of the student's mean onto the labels (Adam, data-parallel).
 //! - [`aux_target`]: the optional auxiliary loss's privileged odometry targets.
 //! - [`schedule`]: the paper's linear-then-constant learning rate and DAgger's β_i.
@@ -16,6 +18,7 @@ pub mod collect;
 pub mod config;
 pub mod dataset;
 pub mod expert;
+pub mod mixer;
 mod parallel;
 pub mod run;
 pub mod schedule;
@@ -26,6 +29,7 @@ pub use collect::{CollectOutput, CollectSpec, collect};
 pub use config::{ActionLoss, IlMethod, ImitationConfig};
 pub use dataset::{EpisodeRecorder, FrameDataset};
 pub use expert::Expert;
+pub use mixer::{Mixer, RollIn};
 pub use run::{
     IlOutcome, IlSetup, InProcessRounds, RoundSource, rewind_metrics, run_imitation, run_imitation_with,
 };

@@ -194,6 +194,7 @@ pub fn run_imitation_with(
             steps_per_env: plan[r],
             env_seed: Rng::derive(s.seed, 0xda99_0000 + r as u64).next_u64(),
             beta,
+            rollin: cfg.rollin,
             record_executed: false,
             aux_labels: cfg.aux_weight > 0.0,
         };

@@ -11,7 +11,9 @@ use tokio::sync::mpsc;
 use transport::ingest::VersionCell;
 
 use crate::error::LearnerError;
-use crate::imitation::{CollectOutput, CollectSpec, Expert, ImitationConfig, RoundSource, StudentTrainer};
+use crate::imitation::{
+    CollectOutput, CollectSpec, Expert, ImitationConfig, RollIn, RoundSource, StudentTrainer,
+};
 use crate::metrics::MetricsLine;
 use crate::service::hub::PolicyHub;
 use crate::service::labelled::RoundAssembler;
@@ -25,17 +27,20 @@ pub fn round_version(base: u64, round: usize) -> u64 {
     base + 1 + round as u64
 }
 
-/// The IL snapshot: the student (who acts with probability 1 − β), the teacher and β.
+/// The IL snapshot: the student (who acts with probability 1 − β), the teacher, β and the
+/// teacher's roll-in.
 pub fn il_snapshot(
     version: u64,
     (obs_mode, frame_dim, history): (ObsMode, usize, usize),
     student: Vec<u8>,
     teacher: Vec<u8>,
-    beta: f64,
+    (beta, rollin): (f64, RollIn),
 ) -> PolicySnapshot {
     let mut s = PolicyHub::snapshot(version, Phase::Il, obs_mode, (frame_dim, history, 4), student);
     s.teacher_weights = teacher;
     s.teacher_execute_prob = beta;
+    s.teacher_rollin_prob = rollin.prob;
+    s.teacher_rollin_max_steps = rollin.max_steps;
     s
 }
 
@@ -90,7 +95,7 @@ impl RoundSource for GrpcRounds {
             (self.obs_mode, self.frame_dim, self.history),
             bytes,
             self.teacher_bytes.clone(),
-            spec.beta,
+            (spec.beta, spec.rollin),
         );
         let budget = (spec.num_envs * spec.steps_per_env) as u64;
         let before: u64 = self.cfg.steps_per_env()[..round].iter().map(|&s| (s * spec.num_envs) as u64).sum();

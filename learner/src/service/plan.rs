@@ -26,7 +26,7 @@ use transport::ingest::{IngestService, VersionCell};
 
 use crate::error::LearnerError;
 use crate::finetune::{FinetuneConfig, RlMethod};
-use crate::imitation::{Expert, IlSetup, ImitationConfig, rewind_metrics, run_imitation_with};
+use crate::imitation::{Expert, IlSetup, ImitationConfig, RollIn, rewind_metrics, run_imitation_with};
 use crate::metrics::{MetricsLine, MetricsSink};
 use crate::observe::StudentObs;
 use crate::service::hub::PolicyHub;
@@ -343,7 +343,7 @@ fn il_phase(
         (mode, frame, plan.history),
         policy.to_bytes()?,
         teacher_bytes,
-        1.0,
+        (1.0, RollIn::default()),
     ));
     finish(w, v1::Phase::Il, steps, final_version);
     Ok((policy, final_version))
