@@ -16,6 +16,16 @@ fn eval_prints_the_metrics_table() {
     let sr_line = stdout.lines().find(|l| l.starts_with("SR")).expect("an SR line");
     assert!(sr_line.contains("100.0%"), "{stdout}");
     assert!(stdout.lines().any(|l| l.starts_with("MGE [m]")), "{stdout}");
+    // One lap per trial: the first lap holds every gate attempt, the later laps none.
+    let cells = |prefix: &str| -> Vec<String> {
+        let line = stdout.lines().find(|l| l.trim_start().starts_with(prefix)).expect(prefix);
+        line.split_whitespace().filter(|c| c.contains(':')).map(str::to_string).collect()
+    };
+    let (all, first, later) = (cells("crashes by gate"), cells("on the first lap"), cells("on later laps"));
+    assert_eq!(all.len(), first.len(), "{stdout}");
+    assert_eq!(first, all, "{stdout}");
+    assert!(all.iter().any(|c| !c.ends_with(":0/0")), "{stdout}");
+    assert!(later.iter().all(|c| c.ends_with("/0")) && later.len() == all.len(), "{stdout}");
 }
 
 /// `--seeds` runs the protocol once per seed and pools the trials: the pooled report holds exactly

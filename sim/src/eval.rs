@@ -3,6 +3,7 @@
 //! error, lap times, returns and crash causes.
 
 use std::collections::BTreeMap;
+use std::ops::Range;
 
 use serde::{Deserialize, Serialize};
 
@@ -223,17 +224,26 @@ pub struct GateRecord {
 /// while it was next; a trial still flying at the time limit is not counted as attempting its
 /// next gate).
 pub fn gate_records(report: &EvalReport, n_gates: usize) -> Vec<GateRecord> {
+    gate_records_of_laps(report, n_gates, 0..usize::MAX)
+}
+
+/// [`gate_records`] counting only the attempts made on the laps in `laps` (0 is the first lap).
+/// The first lap enters gate 0 from the start cube, at rest; every later one from the last gate,
+/// at racing speed — a student that cannot sense its own motion can fly one and not the other.
+pub fn gate_records_of_laps(report: &EvalReport, n_gates: usize, laps: Range<usize>) -> Vec<GateRecord> {
     let mut records = vec![GateRecord::default(); n_gates];
     if n_gates == 0 {
         return records;
     }
     for e in &report.episodes {
         let crashed = matches!(e.outcome, Outcome::Crashed(_));
-        for k in 0..e.gates_passed as usize + usize::from(crashed) {
+        let attempts = e.gates_passed as usize + usize::from(crashed);
+        for k in (0..attempts).filter(|k| laps.contains(&(k / n_gates))) {
             records[k % n_gates].attempts += 1;
         }
-        if crashed {
-            records[e.gates_passed as usize % n_gates].crashes += 1;
+        let g = e.gates_passed as usize;
+        if crashed && laps.contains(&(g / n_gates)) {
+            records[g % n_gates].crashes += 1;
         }
     }
     records
@@ -262,6 +272,16 @@ mod tests {
         assert_eq!(r[1], GateRecord { attempts: 2, crashes: 0 });
         assert_eq!(r[2], GateRecord { attempts: 1, crashes: 0 });
         assert!(gate_records(&report, 0).is_empty());
+        // Split by lap: the crash on the way to gate 0 after gate 2 is the second lap's.
+        let first = gate_records_of_laps(&report, 3, 0..1);
+        let later = gate_records_of_laps(&report, 3, 1..usize::MAX);
+        assert_eq!(first[0], GateRecord { attempts: 3, crashes: 1 });
+        assert_eq!(later[0], GateRecord { attempts: 1, crashes: 1 });
+        assert_eq!((later[1], later[2]), (GateRecord::default(), GateRecord::default()));
+        for g in 0..3 {
+            assert_eq!(first[g].attempts + later[g].attempts, r[g].attempts);
+            assert_eq!(first[g].crashes + later[g].crashes, r[g].crashes);
+        }
     }
 
     #[test]

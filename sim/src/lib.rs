@@ -36,7 +36,7 @@ pub use dynamics::QuadState;
 pub use env::{CrashCause, Disturbances, Env, EnvConfig, EnvShared, EpisodeStats, Outcome, StepResult};
 pub use eval::{
     BatchPolicy, EvalConfig, EvalReport, Flight, GateRecord, crash_cause_columns, eval_env_config, evaluate,
-    evaluate_recorded, gate_records,
+    evaluate_recorded, gate_records, gate_records_of_laps,
 };
 pub use imu_noise::ImuNoise;
 pub use obs_noise::ObsNoise;

@@ -177,13 +177,21 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         println!("{:<20}{:>10}", format!("crash:{cause}"), n);
     }
     // Where the trials crashed: per gate, crashes over attempts (the gates a student cannot see
-    // are where it fails; docs/results.md).
-    let per_gate: Vec<String> = sim::gate_records(&report, track.gates.len())
-        .iter()
-        .enumerate()
-        .map(|(g, r)| format!("{g}:{}/{}", r.crashes, r.attempts))
-        .collect();
-    println!("crashes by gate (crashes/attempts) {}", per_gate.join(" "));
+    // are where it fails), and split into the first lap (gate 0 entered from rest) and the later
+    // ones (entered at speed from the last gate), where the corner students differ most
+    // (docs/results.md, "Where the second lap ends").
+    let n_gates = track.gates.len();
+    let row = |records: Vec<sim::GateRecord>| -> String {
+        let cells: Vec<String> =
+            records.iter().enumerate().map(|(g, r)| format!("{g}:{}/{}", r.crashes, r.attempts)).collect();
+        cells.join(" ")
+    };
+    println!("crashes by gate (crashes/attempts) {}", row(sim::gate_records(&report, n_gates)));
+    println!("  on the first lap                 {}", row(sim::gate_records_of_laps(&report, n_gates, 0..1)));
+    println!(
+        "  on later laps                    {}",
+        row(sim::gate_records_of_laps(&report, n_gates, 1..usize::MAX))
+    );
     println!("wall        {:.2} s", start.elapsed().as_secs_f64());
     if let Some(p) = &a.json {
         std::fs::write(p, serde_json::to_string_pretty(&report)?)?;
