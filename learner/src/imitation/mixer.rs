@@ -8,7 +8,9 @@
 //! in about half of their episodes. With a roll-in, a share of the episodes begin with the teacher
 //! flying for a random number of steps; the mixture then takes over wherever the teacher is, with
 //! a history window of real flight, so the later stretches are entered as often as the start.
-//! The roll-in's own steps are teacher flight, labelled like every step.
+//! The roll-in's own steps are teacher flight, labelled like every step. Measured at 5M on SplitS
+//! it did not lower the lap change's crashes (docs/results.md, "A teacher roll-in for DAgger"),
+//! so it is off by default.
 
 use serde::{Deserialize, Serialize};
 use sim::Rng;
