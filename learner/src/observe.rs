@@ -26,6 +26,7 @@ use sim::{
 
 use crate::corner_tracker::CornerTracker;
 use crate::error::LearnerError;
+use sim::estimator::{ESTIMATE_DIM, Estimator, FilterTuning};
 
 /// Floats of the previous action in a `CornersAction` frame.
 pub const PREV_ACTION_DIM: usize = teacher_layout::LAST_ACTION.end - teacher_layout::LAST_ACTION.start;
@@ -87,6 +88,14 @@ pub enum ObsMode {
     /// frame), one TCN stream: `CornersDelta`'s motion for the pixel student, a function of the
     /// embedding history alone. Not the paper's input (a variant). In-process only.
     PixelsDelta,
+    /// Corners followed by an on-board filter's estimate of the attitude (the rotation's first two
+    /// columns), velocity and bias-corrected body rates (12 floats, `CornersOdometry`'s layout),
+    /// one TCN stream. The filter (`sim::Estimator`, one per env) fuses the gyro — with
+    /// `env.imu_noise`'s bias and white noise, its attitude error unused — and the commanded
+    /// thrust with the same noisy, u-sorted corner detections against the track's gate map: what a
+    /// racing drone's state estimator would hand the student. Not the paper's vision-only input
+    /// (a variant). In-process only.
+    CornersEkf,
 }
 
 impl ObsMode {
@@ -107,7 +116,8 @@ impl ObsMode {
             | ObsMode::CornersVelocity
             | ObsMode::CornersOdometry
             | ObsMode::CornersImu
-            | ObsMode::CornersDelta => -1.0,
+            | ObsMode::CornersDelta
+            | ObsMode::CornersEkf => -1.0,
         }
     }
 
@@ -128,12 +138,16 @@ impl ObsMode {
             | ObsMode::Both
             | ObsMode::State
             | ObsMode::CornersDelta
-            | ObsMode::PixelsDelta => &[],
+            | ObsMode::PixelsDelta
+            | ObsMode::CornersEkf => &[],
         }
     }
 
     /// Whether a frame carries the attitude or body rates: the values `env.imu_noise` corrupts.
     pub fn reads_imu(self) -> bool {
+        if self == ObsMode::CornersEkf {
+            return true; // its filter reads the gyro
+        }
         let overlaps =
             |a: &std::ops::Range<usize>, b: &std::ops::Range<usize>| a.start < b.end && b.start < a.end;
         self.appended_state()
@@ -143,6 +157,9 @@ impl ObsMode {
 
     /// Floats a frame carries after its corners ([`appended_state`](Self::appended_state)).
     pub fn appended_len(self) -> usize {
+        if self == ObsMode::CornersEkf {
+            return ESTIMATE_DIM;
+        }
         self.appended_state().iter().map(|r| r.len()).sum()
     }
 }
@@ -260,7 +277,8 @@ impl StudentObs {
             ObsMode::CornersAction
             | ObsMode::CornersVelocity
             | ObsMode::CornersOdometry
-            | ObsMode::CornersImu => env.corner_dim() + self.mode.appended_len(),
+            | ObsMode::CornersImu
+            | ObsMode::CornersEkf => env.corner_dim() + self.mode.appended_len(),
             ObsMode::CornersDelta => 2 * env.corner_dim(),
         }
     }
@@ -328,6 +346,8 @@ struct OwnWindows {
     detected: Vec<f32>,
     /// `CornersDelta` in u order: each env's corner tracker; empty otherwise.
     trackers: Vec<CornerTracker>,
+    /// `CornersEkf`: each env's state estimator; empty otherwise.
+    estimators: Vec<Estimator>,
 }
 
 /// Produces an actor's observations from a vec-env (see the module docs).
@@ -378,11 +398,20 @@ impl Observer {
                         }
                     }
                 }
+                let estimators = if s.mode() == ObsMode::CornersEkf {
+                    let shared = venv.shared();
+                    (0..n)
+                        .map(|_| Estimator::new(cfg, &shared.track, &shared.vehicle, FilterTuning::default()))
+                        .collect()
+                } else {
+                    Vec::new()
+                };
                 own = Some(OwnWindows {
                     frames: vec![pad; n * frame_dim],
                     windows: vec![pad; n * cfg.history * frame_dim],
                     detected,
                     trackers,
+                    estimators,
                 });
             }
         }
@@ -474,6 +503,33 @@ impl Observer {
                     track_corners(now, past, shown, motion);
                     past.copy_within(c.., 0);
                     past[(h - 1) * c..].copy_from_slice(now);
+                }
+            }
+            None if mode == Some(ObsMode::CornersEkf) => {
+                let (corners, state) = (venv.corner_frames(), venv.teacher_obs());
+                let shared = venv.shared();
+                let c = f - ESTIMATE_DIM;
+                let OwnWindows { frames, estimators, .. } = own;
+                let mut sensed = [0.0f32; TEACHER_OBS_DIM];
+                for (i, (frame, filter)) in frames.chunks_exact_mut(f).zip(estimators.iter_mut()).enumerate()
+                {
+                    let now = &corners[i * c..(i + 1) * c];
+                    frame[..c].copy_from_slice(now);
+                    sensed.copy_from_slice(&state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM]);
+                    // the filter reads the gyro (with the IMU's noise) and the command it sent
+                    venv.envs()[i].sense_imu(&mut sensed);
+                    let rates = &sensed[teacher_layout::BODY_RATES];
+                    let gyro = nalgebra::Vector3::new(rates[0] as f64, rates[1] as f64, rates[2] as f64);
+                    if all_fresh || venv.terminated()[i] || venv.truncated()[i] {
+                        filter.reset(&shared.cfg, &shared.track, &shared.vehicle);
+                        filter.observe_gyro(&gyro);
+                    } else {
+                        let mut action = [0.0f32; 4];
+                        action.copy_from_slice(&sensed[teacher_layout::LAST_ACTION]);
+                        filter.predict(&shared.vehicle, &action, &gyro, shared.dt);
+                    }
+                    filter.update(&shared.camera, &shared.track.gates, now);
+                    filter.write(&mut frame[c..]);
                 }
             }
             None if !extra.is_empty() => {
@@ -932,6 +988,42 @@ mod tests {
             assert!(c[32..38].iter().zip(&n[32..38]).any(|(a, b)| a != b), "env {i}: attitude");
         }
         assert_eq!(run(&noisy).0, noisy_frames, "the IMU error is seeded");
+    }
+
+    /// A corners + filter frame is the env's corner frame followed by its filter's estimate, which
+    /// stays near the true attitude and velocity and reads the gyro through the IMU's noise.
+    #[test]
+    fn corners_ekf_frames_carry_the_filter_estimate() {
+        let clean = EnvConfig { student_obs: true, history: 2, ..EnvConfig::default() };
+        let noisy =
+            EnvConfig { imu_noise: sim::ImuNoise { gyro: 0.05, ..Default::default() }, ..clean.clone() };
+        let f = clean.corner_dim() + ESTIMATE_DIM;
+        let run = |env: &EnvConfig| {
+            let obs = StudentObs::new(ObsMode::CornersEkf, None).unwrap();
+            assert_eq!(obs.streams(env), [f]);
+            let mut venv = VecEnv::new(env, 2, 3).unwrap();
+            let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+            o.begin(&venv).unwrap();
+            for _ in 0..20 {
+                // a gentle climb with a turn: the filter must follow the attitude and the speed
+                venv.step(&[0.1, 0.05, 0.0, 0.1, 0.1, 0.0, 0.05, -0.1]);
+                o.advance(&venv).unwrap();
+            }
+            (o.frames(&venv).to_vec(), venv.teacher_obs().to_vec(), venv.corner_frames().to_vec())
+        };
+        let ((frames, state, corners), (noisy_frames, ..)) = (run(&clean), run(&noisy));
+        for i in 0..2 {
+            let (frame, s) =
+                (&frames[i * f..(i + 1) * f], &state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM]);
+            assert_eq!(&frame[..32], &corners[i * 32..(i + 1) * 32], "env {i}");
+            let truth = &s[teacher_layout::ROTATION.start..teacher_layout::BODY_RATES.end];
+            for (k, (e, t)) in frame[32..].iter().zip(truth).enumerate() {
+                assert!((e - t).abs() < 0.05, "env {i} float {k}: estimate {e} vs truth {t}");
+            }
+            assert!(frame[32..] != noisy_frames[i * f + 32..(i + 1) * f], "env {i}: the gyro's noise");
+            assert_eq!(frame[..32], noisy_frames[i * f..i * f + 32], "env {i}: the camera is not the IMU");
+        }
+        assert!(ObsMode::CornersEkf.reads_imu(), "a config may give it gyro noise");
     }
 
     #[test]

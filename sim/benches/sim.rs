@@ -1,5 +1,6 @@
 //! Simulator throughput: vectorised env steps/s with corner observations (E = 256, 1 and 2 threads),
-//! and RK4 sub-steps/s on one core. Run with `cargo bench -p sim`.
+//! RK4 sub-steps/s on one core, and the on-board state estimator's steps/s. Run with
+//! `cargo bench -p sim`.
 
 use std::hint::black_box;
 
@@ -8,7 +9,10 @@ use nalgebra::Vector3;
 use sim::batch::{LANES, LaneCommand, LaneState, LaneVehicle};
 use sim::controller::motor_command;
 use sim::dynamics::rk4_step;
-use sim::{AeroModel, Command, EnvConfig, QuadState, Rng, VecEnv, Vehicle, VehicleParams};
+use sim::{
+    AeroModel, Command, Env, EnvConfig, EnvShared, Estimator, FilterTuning, QuadState, Rng, Track, VecEnv,
+    Vehicle, VehicleParams,
+};
 
 const ENVS: usize = 256;
 
@@ -100,5 +104,27 @@ fn control_steps(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, vec_env_steps, rk4_substeps, control_steps);
+/// One step of the on-board filter behind `--obs corners-ekf` (predict, then correct with the
+/// noisy corner frame at SplitS's start: about a gate's worth of detections).
+fn estimator_steps(c: &mut Criterion) {
+    let cfg = EnvConfig { student_obs: true, history: 1, ..EnvConfig::default() };
+    let shared = EnvShared::new(&cfg, Track::builtin("splits").unwrap()).unwrap();
+    let env = Env::new(&shared, 0, 3);
+    let mut frame = vec![0.0f32; cfg.corner_dim()];
+    env.write_corner_frame(&mut frame);
+    let mut filter = Estimator::new(&cfg, &shared.track, &shared.vehicle, FilterTuning::default());
+    let hover = [-0.26f32, 0.0, 0.0, 0.0];
+    let mut group = c.benchmark_group("estimator");
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("predict_and_update", |b| {
+        b.iter(|| {
+            filter.reset(&cfg, &shared.track, &shared.vehicle);
+            filter.predict(&shared.vehicle, &hover, &Vector3::zeros(), shared.dt);
+            black_box(filter.update(&shared.camera, &shared.track.gates, black_box(&frame)))
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, vec_env_steps, rk4_substeps, control_steps, estimator_steps);
 criterion_main!(benches);

@@ -14,6 +14,7 @@ pub mod camera;
 pub mod controller;
 pub mod dynamics;
 pub mod env;
+pub mod estimator;
 pub mod eval;
 pub mod imu_noise;
 pub mod obs_noise;
@@ -34,6 +35,7 @@ pub use camera::{Camera, CameraConfig, CornerOrder};
 pub use controller::Command;
 pub use dynamics::QuadState;
 pub use env::{CrashCause, Disturbances, Env, EnvConfig, EnvShared, EpisodeStats, Outcome, StepResult};
+pub use estimator::{Estimator, FilterTuning};
 pub use eval::{
     BatchPolicy, EvalConfig, EvalReport, Flight, GateRecord, crash_cause_columns, eval_env_config, evaluate,
     evaluate_recorded, gate_records, gate_records_of_laps,

@@ -80,6 +80,10 @@ pub enum ObsArg {
     /// embeddings and their change since the last frame in one TCN stream (a variant: the pixel
     /// student's counterpart of corners-delta)
     PixelsDelta,
+    /// corners and an on-board filter's attitude, velocity and body rates (gyro and commanded
+    /// thrust fused with the corner detections against the gate map) in one TCN stream (a
+    /// variant, not the paper's vision-only input)
+    CornersEkf,
 }
 
 impl From<ObsArg> for ObsMode {
@@ -95,6 +99,7 @@ impl From<ObsArg> for ObsMode {
             ObsArg::CornersImu => ObsMode::CornersImu,
             ObsArg::CornersDelta => ObsMode::CornersDelta,
             ObsArg::PixelsDelta => ObsMode::PixelsDelta,
+            ObsArg::CornersEkf => ObsMode::CornersEkf,
         }
     }
 }

@@ -235,7 +235,8 @@ impl PipelineConfig {
             m @ (ObsMode::CornersAction
             | ObsMode::CornersVelocity
             | ObsMode::CornersOdometry
-            | ObsMode::CornersImu) => {
+            | ObsMode::CornersImu
+            | ObsMode::CornersEkf) => {
                 vec![corners + m.appended_len()]
             }
         }

@@ -1,0 +1,507 @@
+//! An on-board state estimate for a corner-camera drone: an error-state extended Kalman filter
+//! that integrates the gyro and the commanded collective thrust through the vehicle's nominal
+//! model and corrects with the detected gate corners against the known track map.
+//!
+//! Why: the corner students crash for want of a precise attitude and velocity (with the exact
+//! values in their frames they fly; with a few degrees of attitude error they do not — see
+//! docs/results.md), and a filter like this is where a racing drone gets them. It reads only what
+//! the drone has on board: the gyro (with `env.imu_noise`'s bias and white noise), the action it
+//! commanded, the nominal vehicle, the track's gate map and the corner detections exactly as the
+//! student sees them — u-sorted, noisy, some dropped. Which gate corner a detection is has to be
+//! worked out: each is matched to the nearest predicted corner projection within a χ² gate, and
+//! left out when two predictions are about as near.
+//!
+//! State: position p and velocity v in the world frame, attitude R_WB, gyro bias b. The covariance
+//! is over the 12-d error [δp, δv, δθ, δb] with R = R̂·Exp(δθ) (an error in the body frame).
+
+use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, Vector2, Vector3, Vector4};
+
+use crate::camera::{MIN_DEPTH, MISSING};
+use crate::controller::{Command, motor_command};
+use crate::dynamics::QuadState;
+use crate::track::{Gate, Track};
+use crate::vehicle::{GRAVITY, Vehicle};
+use crate::{Camera, EnvConfig};
+
+/// Error-state dimension: δp, δv, δθ, δb.
+const N: usize = 12;
+type Cov = SMatrix<f64, N, N>;
+type Jacobian = SMatrix<f64, 2, N>;
+
+const P: usize = 0;
+const V: usize = 3;
+const THETA: usize = 6;
+const BIAS: usize = 9;
+
+/// Floats [`Estimator::write`] produces: the attitude's first two columns, the velocity and the
+/// bias-corrected body rates (the privileged observation's `ROTATION..BODY_RATES` layout).
+pub const ESTIMATE_DIM: usize = 12;
+
+/// Most gate corners considered per frame (16 gates); a larger track keeps its nearest gates.
+const MAX_CANDIDATES: usize = 64;
+
+/// The filter's noise model. The start matches the env's reset (at rest, level, facing the
+/// track's start yaw, somewhere in the start cube); the process noise covers what the nominal model
+/// misses (the thrust the motors really deliver, the rate loop, actuation noise).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FilterTuning {
+    /// Std of the start attitude per axis, rad.
+    pub start_attitude: f64,
+    /// Std of the start gyro bias per axis, rad/s.
+    pub start_bias: f64,
+    /// Unmodelled acceleration, m/s² (white, per control step).
+    pub accel: f64,
+    /// Gyro white noise the filter assumes, rad/s per control step.
+    pub gyro: f64,
+    /// Random walk of the gyro bias, rad/s per √s.
+    pub bias_walk: f64,
+    /// Squared Mahalanobis distance within which a detection may match a predicted corner (χ²,
+    /// 2 dof: 13.8 is the 99.9 % quantile).
+    pub gate_chi2: f64,
+    /// A detection is left out when its second-nearest prediction is within this much (in squared
+    /// Mahalanobis distance) of its nearest: an ambiguous match does more harm than a lost one.
+    pub ambiguity: f64,
+}
+
+impl Default for FilterTuning {
+    fn default() -> Self {
+        Self {
+            start_attitude: 0.01,
+            start_bias: 0.03,
+            accel: 1.0,
+            gyro: 0.06,
+            bias_walk: 0.002,
+            gate_chi2: 13.8,
+            ambiguity: 4.0,
+        }
+    }
+}
+
+/// One drone's filter (see the module docs). Allocation-free after construction.
+#[derive(Clone, Debug)]
+pub struct Estimator {
+    tuning: FilterTuning,
+    p: Vector3<f64>,
+    v: Vector3<f64>,
+    r: Matrix3<f64>,
+    bias: Vector3<f64>,
+    cov: Cov,
+    /// Rotor speeds the filter's copy of the low-level controller and motor lag predicts, rad/s:
+    /// what makes the delivered thrust differ from the command (the lag, and the per-motor
+    /// saturation when rates are commanded at full collective).
+    motors: Vector4<f64>,
+    /// The last gyro reading (the rates are integrated with the mean of two readings).
+    gyro: Option<Vector3<f64>>,
+    /// Pixel noise variance of a detection, px² (uniform ±noise_px: noise_px²/3).
+    pixel_var: f64,
+    /// Corners matched and used in the last update.
+    matched: usize,
+}
+
+/// A predicted corner: the world point and its pixel.
+#[derive(Clone, Copy, Debug, Default)]
+struct Candidate {
+    point: Vector3<f64>,
+    pixel: Vector2<f64>,
+    s_inv: Matrix2<f64>,
+}
+
+impl Estimator {
+    /// A filter for `env`'s camera, at the start of an episode on `track`.
+    pub fn new(env: &EnvConfig, track: &Track, vehicle: &Vehicle, tuning: FilterTuning) -> Self {
+        let noise = env.camera.noise_px;
+        let mut e = Self {
+            tuning,
+            p: Vector3::zeros(),
+            v: Vector3::zeros(),
+            r: Matrix3::identity(),
+            bias: Vector3::zeros(),
+            cov: Cov::zeros(),
+            motors: Vector4::zeros(),
+            gyro: None,
+            // ≥ 1 px: quantisation and the clamp at the image border, even without noise
+            pixel_var: (noise * noise / 3.0).max(1.0),
+            matched: 0,
+        };
+        e.reset(env, track, vehicle);
+        e
+    }
+
+    /// A new episode: at rest, level, facing the start yaw, at the start cube's centre.
+    pub fn reset(&mut self, env: &EnvConfig, track: &Track, vehicle: &Vehicle) {
+        let t = &self.tuning;
+        self.p = track.start_position;
+        self.v = Vector3::zeros();
+        self.r = *Rotation3::from_axis_angle(&Vector3::z_axis(), track.start_yaw).matrix();
+        self.bias = Vector3::zeros();
+        // uniform in a cube of side s: σ = s/√12 per axis
+        let pos_std = env.start_cube / 12f64.sqrt();
+        let mut diag = [0.0; N];
+        for k in 0..3 {
+            diag[P + k] = pos_std * pos_std;
+            diag[V + k] = 1e-4;
+            diag[THETA + k] = t.start_attitude * t.start_attitude;
+            diag[BIAS + k] = t.start_bias * t.start_bias;
+        }
+        self.cov = Cov::from_diagonal(&SMatrix::<f64, N, 1>::from_row_slice(&diag));
+        self.motors = vehicle.hover_motor_speeds();
+        self.gyro = None;
+        self.matched = 0;
+    }
+
+    /// Position estimate, world frame, m.
+    pub fn position(&self) -> &Vector3<f64> {
+        &self.p
+    }
+
+    /// Velocity estimate, world frame, m/s.
+    pub fn velocity(&self) -> &Vector3<f64> {
+        &self.v
+    }
+
+    /// Attitude estimate R_WB.
+    pub fn rotation(&self) -> &Matrix3<f64> {
+        &self.r
+    }
+
+    /// Gyro bias estimate, rad/s.
+    pub fn bias(&self) -> &Vector3<f64> {
+        &self.bias
+    }
+
+    /// Corners matched and used by the last [`update`](Self::update).
+    pub fn matched(&self) -> usize {
+        self.matched
+    }
+
+    /// Takes a gyro reading without a step (at an episode's first frame).
+    pub fn observe_gyro(&mut self, gyro: &Vector3<f64>) {
+        self.gyro = Some(*gyro);
+    }
+
+    /// One control step of `dt` s under `action` (the one commanded over it) with the gyro reading
+    /// `gyro` (rad/s, body frame) at its end.
+    pub fn predict(&mut self, vehicle: &Vehicle, action: &[f32; 4], gyro: &Vector3<f64>, dt: f64) {
+        let params = &vehicle.params;
+        let rate = 0.5 * (self.gyro.unwrap_or(*gyro) + gyro) - self.bias;
+        self.gyro = Some(*gyro);
+        // the low-level controller's motor command at the measured rates (it reads only those),
+        // then the motors' first-order lag toward it: the mean speed over the step, and its end
+        let mut at_rates = QuadState::at_rest(self.p, 0.0, self.motors);
+        at_rates.body_rates = rate;
+        let target = motor_command(vehicle, &at_rates, &Command::from_action(vehicle, action));
+        let decay = (-dt / params.motor_tau).exp();
+        let mean = target + (self.motors - target) * (params.motor_tau / dt * (1.0 - decay));
+        self.motors = target + (self.motors - target) * decay;
+        let mean_thrust = params.thrust_map * mean.norm_squared() / params.mass;
+
+        let half = self.r * Rotation3::new(rate * (0.5 * dt)).matrix();
+        let drag = Matrix3::from_diagonal(&Vector3::from(params.drag)) / params.mass;
+        let v_body = half.tr_mul(&self.v);
+        let force = Vector3::new(0.0, 0.0, mean_thrust) - drag * v_body;
+        let accel = half * force - Vector3::new(0.0, 0.0, GRAVITY);
+        self.p += self.v * dt + accel * (0.5 * dt * dt);
+        self.v += accel * dt;
+        self.r *= Rotation3::new(rate * dt).matrix();
+        orthonormalize(&mut self.r);
+
+        let mut f = Cov::identity();
+        f.fixed_view_mut::<3, 3>(P, V).copy_from(&(Matrix3::identity() * dt));
+        f.fixed_view_mut::<3, 3>(V, V)
+            .copy_from(&(Matrix3::identity() - half * drag * half.transpose() * dt));
+        f.fixed_view_mut::<3, 3>(V, THETA).copy_from(&(-half * force.cross_matrix() * dt));
+        f.fixed_view_mut::<3, 3>(THETA, THETA).copy_from(&(Matrix3::identity() - rate.cross_matrix() * dt));
+        f.fixed_view_mut::<3, 3>(THETA, BIAS).copy_from(&(-Matrix3::identity() * dt));
+        self.cov = f * self.cov * f.transpose();
+        let t = &self.tuning;
+        let (qv, qt, qb) = ((t.accel * dt).powi(2), (t.gyro * dt).powi(2), t.bias_walk.powi(2) * dt);
+        for k in 0..3 {
+            self.cov[(V + k, V + k)] += qv;
+            self.cov[(THETA + k, THETA + k)] += qt;
+            self.cov[(BIAS + k, BIAS + k)] += qb;
+        }
+    }
+
+    /// Corrects with one corner frame (`camera`'s normalised (u, v) pairs, missing slots at −1) of
+    /// the gates in `gates`. Returns the number of detections used.
+    pub fn update(&mut self, camera: &Camera, gates: &[Gate], frame: &[f32]) -> usize {
+        let cfg = camera.config();
+        let (w, h) = (cfg.width as f64, cfg.height as f64);
+        let mut candidates = [Candidate::default(); MAX_CANDIDATES];
+        let mut n = 0;
+        'gates: for gate in gates {
+            for point in gate.corners() {
+                if n == MAX_CANDIDATES {
+                    break 'gates;
+                }
+                let Some((pixel, jac)) = self.project(camera, &point) else { continue };
+                let s = jac * self.cov * jac.transpose() + Matrix2::identity() * self.pixel_var;
+                let Some(s_inv) = s.try_inverse() else { continue };
+                candidates[n] = Candidate { point, pixel, s_inv };
+                n += 1;
+            }
+        }
+        let candidates = &candidates[..n];
+        // each detection's nearest unambiguous candidate; a candidate claimed twice goes to the nearer
+        let mut claim = [(f64::INFINITY, usize::MAX); MAX_CANDIDATES];
+        for (d, pair) in frame.chunks_exact(2).enumerate() {
+            if pair[0] == MISSING {
+                continue;
+            }
+            let z = Vector2::new(pair[0] as f64 * w, pair[1] as f64 * h);
+            let (mut best, mut second) = ((f64::INFINITY, usize::MAX), f64::INFINITY);
+            for (c, cand) in candidates.iter().enumerate() {
+                let e = z - cand.pixel;
+                let d2 = (e.transpose() * cand.s_inv * e)[0];
+                if d2 < best.0 {
+                    second = best.0;
+                    best = (d2, c);
+                } else if d2 < second {
+                    second = d2;
+                }
+            }
+            if best.0 < self.tuning.gate_chi2
+                && second - best.0 > self.tuning.ambiguity
+                && best.0 < claim[best.1].0
+            {
+                claim[best.1] = (best.0, d);
+            }
+        }
+        let mut used = 0;
+        for (cand, &(_, d)) in candidates.iter().zip(&claim) {
+            if d == usize::MAX {
+                continue;
+            }
+            // relinearise at the estimate the earlier detections of this frame have moved
+            let Some((pixel, jac)) = self.project(camera, &cand.point) else { continue };
+            let z = Vector2::new(frame[2 * d] as f64 * w, frame[2 * d + 1] as f64 * h);
+            let s = jac * self.cov * jac.transpose() + Matrix2::identity() * self.pixel_var;
+            let Some(s_inv) = s.try_inverse() else { continue };
+            let gain = self.cov * jac.transpose() * s_inv;
+            let dx = gain * (z - pixel);
+            self.cov -= gain * jac * self.cov;
+            self.cov = 0.5 * (self.cov + self.cov.transpose());
+            self.inject(&dx);
+            used += 1;
+        }
+        self.matched = used;
+        used
+    }
+
+    /// The estimate in the privileged observation's layout (see [`ESTIMATE_DIM`]), with the rates
+    /// of the last gyro reading less the bias estimate.
+    pub fn write(&self, out: &mut [f32]) {
+        assert_eq!(out.len(), ESTIMATE_DIM, "estimate buffer length");
+        let rates = self.gyro.unwrap_or_default() - self.bias;
+        let cols = [self.r.column(0).into_owned(), self.r.column(1).into_owned(), self.v, rates];
+        for (chunk, x) in out.chunks_exact_mut(3).zip(cols) {
+            for k in 0..3 {
+                chunk[k] = x[k] as f32;
+            }
+        }
+    }
+
+    /// The pixel of a world point at the estimate and its Jacobian in the error state; `None`
+    /// behind the camera or outside the image.
+    fn project(&self, camera: &Camera, point: &Vector3<f64>) -> Option<(Vector2<f64>, Jacobian)> {
+        let cfg = camera.config();
+        let r_bc = camera.rotation_body_camera();
+        let body = self.r.tr_mul(&(point - self.p));
+        let pc = r_bc.tr_mul(&body);
+        if pc.z <= MIN_DEPTH {
+            return None;
+        }
+        let (cx, cy) = camera.principal_point();
+        let pixel = Vector2::new(cfg.fx * pc.x / pc.z + cx, cfg.fy * pc.y / pc.z + cy);
+        if !(0.0..cfg.width as f64).contains(&pixel.x) || !(0.0..cfg.height as f64).contains(&pixel.y) {
+            return None;
+        }
+        let iz = 1.0 / pc.z;
+        #[rustfmt::skip]
+        let dpix = SMatrix::<f64, 2, 3>::new(
+            cfg.fx * iz, 0.0, -cfg.fx * pc.x * iz * iz,
+            0.0, cfg.fy * iz, -cfg.fy * pc.y * iz * iz,
+        );
+        // body point b = Rᵀ(X − p): ∂b/∂p = −Rᵀ; with R = R̂·Exp(δθ), ∂b/∂δθ = [b]×
+        let mut jac = Jacobian::zeros();
+        jac.fixed_view_mut::<2, 3>(0, P).copy_from(&(dpix * r_bc.transpose() * -self.r.transpose()));
+        jac.fixed_view_mut::<2, 3>(0, THETA).copy_from(&(dpix * r_bc.transpose() * body.cross_matrix()));
+        Some((pixel, jac))
+    }
+
+    fn inject(&mut self, dx: &SMatrix<f64, N, 1>) {
+        self.p += dx.fixed_rows::<3>(P);
+        self.v += dx.fixed_rows::<3>(V);
+        self.r *= Rotation3::new(dx.fixed_rows::<3>(THETA).into_owned()).matrix();
+        orthonormalize(&mut self.r);
+        self.bias += dx.fixed_rows::<3>(BIAS);
+    }
+}
+
+/// Keeps a rotation matrix a rotation after many products (Gram–Schmidt on its columns).
+fn orthonormalize(r: &mut Matrix3<f64>) {
+    let x = r.column(0).normalize();
+    let y = (r.column(1) - x * x.dot(&r.column(1))).normalize();
+    let z = x.cross(&y);
+    *r = Matrix3::from_columns(&[x, y, z]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::track::GateGeometry;
+    use crate::{Env, EnvShared, ScriptedPilot};
+
+    fn splits(noisy: bool) -> EnvShared {
+        let mut cfg = EnvConfig { student_obs: true, history: 1, ..EnvConfig::default() };
+        if !noisy {
+            (cfg.camera.noise_px, cfg.camera.dropout) = (0.0, 0.0);
+        }
+        EnvShared::new(&cfg, Track::builtin("splits").unwrap()).unwrap()
+    }
+
+    fn filter(shared: &EnvShared) -> Estimator {
+        Estimator::new(&shared.cfg, &shared.track, &shared.vehicle, FilterTuning::default())
+    }
+
+    fn attitude_error_deg(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+        ((a.tr_mul(b).trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+    }
+
+    /// The scripted pilot flies `steps` steps of SplitS with the filter beside it; returns the
+    /// attitude (°), velocity (m/s) and position (m) errors after the first half second.
+    fn fly(shared: &EnvShared, filter: &mut Estimator, steps: usize) -> [Vec<f64>; 3] {
+        let mut env = Env::new(shared, 0, 4);
+        let pilot = ScriptedPilot::default();
+        let mut frame = vec![0.0f32; shared.cfg.corner_dim()];
+        env.write_corner_frame(&mut frame);
+        filter.observe_gyro(&env.state().body_rates);
+        filter.update(&shared.camera, &shared.track.gates, &frame);
+        let mut errors = [Vec::new(), Vec::new(), Vec::new()];
+        for step in 0..steps {
+            let action = pilot.act(&env);
+            let r = env.step(shared, &action);
+            assert!(!r.terminated, "the pilot crashed at step {step}");
+            env.write_corner_frame(&mut frame);
+            filter.predict(&shared.vehicle, &action, &env.state().body_rates, shared.dt);
+            filter.update(&shared.camera, &shared.track.gates, &frame);
+            if step >= 30 {
+                let s = env.state();
+                errors[0].push(attitude_error_deg(filter.rotation(), &s.rotation()));
+                errors[1].push((filter.velocity() - s.velocity).norm());
+                errors[2].push((filter.position() - s.position).norm());
+            }
+        }
+        errors
+    }
+
+    fn median(v: &[f64]) -> f64 {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    }
+
+    fn max(v: &[f64]) -> f64 {
+        v.iter().copied().fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn the_projection_jacobian_matches_finite_differences() {
+        let shared = splits(false);
+        let mut f = filter(&shared);
+        f.p = Vector3::new(1.0, -0.5, 2.0);
+        f.r = *Rotation3::from_euler_angles(0.1, -0.2, 0.7).matrix();
+        let point = f.p + f.r * Vector3::new(6.0, 0.8, 1.5);
+        let (pixel, jac) = f.project(&shared.camera, &point).expect("the point is in view");
+        let h = 1e-6;
+        for k in 0..3 {
+            let mut moved = f.clone();
+            moved.p[k] += h;
+            let numeric = (moved.project(&shared.camera, &point).unwrap().0 - pixel) / h;
+            assert!(
+                (numeric - jac.column(P + k)).norm() < 1e-3,
+                "∂/∂p{k}: {numeric} vs {}",
+                jac.column(P + k)
+            );
+            let mut turned = f.clone();
+            let mut d = Vector3::zeros();
+            d[k] = h;
+            turned.r = f.r * Rotation3::new(d).matrix();
+            let numeric = (turned.project(&shared.camera, &point).unwrap().0 - pixel) / h;
+            let want = jac.column(THETA + k);
+            assert!((numeric - want).norm() < 1e-3 * want.norm().max(1.0), "∂/∂θ{k}: {numeric} vs {want}");
+        }
+    }
+
+    /// With the paper's corner noise and dropout, the filter keeps the attitude to a fraction of
+    /// a degree and the velocity to about a decimetre per second along a whole lap.
+    #[test]
+    fn it_tracks_the_scripted_pilot_through_a_lap_of_noisy_corners() {
+        let shared = splits(true);
+        let mut f = filter(&shared);
+        let [att, vel, pos] = fly(&shared, &mut f, 900);
+        assert!(
+            median(&att) < 0.5 && max(&att) < 3.0,
+            "attitude ° median {} max {}",
+            median(&att),
+            max(&att)
+        );
+        assert!(median(&vel) < 0.15 && max(&vel) < 0.6, "velocity median {} max {}", median(&vel), max(&vel));
+        assert!(median(&pos) < 0.1 && max(&pos) < 0.5, "position median {} max {}", median(&pos), max(&pos));
+    }
+
+    /// Started 0.4 m off the truth (the start cube's reach), the corners pull the estimate in.
+    #[test]
+    fn a_start_off_the_truth_converges() {
+        let shared = splits(true);
+        let mut f = filter(&shared);
+        f.p += Vector3::new(0.25, -0.25, 0.2);
+        let [_, _, pos] = fly(&shared, &mut f, 120);
+        assert!(max(&pos[pos.len() - 30..]) < 0.1, "position error at the end {:?}", &pos[pos.len() - 5..]);
+    }
+
+    #[test]
+    fn detections_far_from_every_prediction_or_ambiguous_are_left_out() {
+        let shared = splits(false);
+        let mut f = filter(&shared);
+        let before = (f.p, f.r);
+        let mut frame = vec![MISSING; shared.cfg.corner_dim()];
+        // the top-left pixel: no gate corner of SplitS is predicted there from the start
+        frame[..2].copy_from_slice(&[0.001, 0.001]);
+        assert_eq!(f.update(&shared.camera, &shared.track.gates, &frame), 0);
+        assert_eq!((f.p, f.r), before, "nothing used, nothing moved");
+
+        // two copies of one gate: every detection is as near one prediction as the other
+        let gate = Gate::new(Vector3::new(6.0, 0.0, 1.5), 0.0, GateGeometry::default());
+        let env = Env::new(&shared, 0, 1);
+        let mut frame = vec![0.0f32; shared.cfg.corner_dim()];
+        shared.camera.corner_observation(
+            &env.state().position,
+            &env.state().rotation(),
+            &[gate],
+            &mut crate::Rng::new(1),
+            false,
+            &mut frame,
+        );
+        assert!(frame[0] != MISSING, "the gate is in view");
+        assert_eq!(f.update(&shared.camera, &[gate, gate], &frame), 0, "ambiguous");
+        assert!(f.update(&shared.camera, &[gate], &frame) >= 3, "unambiguous alone");
+    }
+
+    #[test]
+    fn the_estimate_is_written_in_the_privileged_layout() {
+        let shared = splits(false);
+        let mut f = filter(&shared);
+        f.observe_gyro(&Vector3::new(0.1, 0.2, 0.3));
+        f.bias = Vector3::new(0.01, 0.0, 0.0);
+        f.v = Vector3::new(4.0, 5.0, 6.0);
+        let mut out = [0.0f32; ESTIMATE_DIM];
+        f.write(&mut out);
+        let (sin, cos) = shared.track.start_yaw.sin_cos();
+        let (sin, cos) = (sin as f32, cos as f32);
+        let want = [cos, sin, 0.0, -sin, cos, 0.0, 4.0, 5.0, 6.0, 0.09, 0.2, 0.3];
+        for (a, b) in out.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{out:?} vs {want:?}");
+        }
+    }
+}
