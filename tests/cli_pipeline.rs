@@ -150,3 +150,39 @@ fn a_pixel_pipeline_pretrains_its_encoder_and_writes_a_run_directory() {
     assert_eq!(refused.status.code(), Some(64), "{}", String::from_utf8_lossy(&refused.stderr));
     assert!(String::from_utf8_lossy(&refused.stderr).contains("`pixels.encoder`"));
 }
+
+/// The on-board filter's student (`--obs corners-ekf`) under a noisy gyro: the run completes, and
+/// its student flies under `bootfly eval` with the same sensor file.
+#[test]
+fn a_corners_ekf_pipeline_trains_and_its_student_evaluates_with_the_gyro_noise() {
+    let dir = temp_dir("cli-pipe-ekf");
+    let mut c = tiny_pipeline_config();
+    c.set_obs(learner::pipeline::ObsMode::CornersEkf);
+    c.env.imu_noise = sim::ImuNoise { gyro_bias: 0.02, gyro: 0.05, ..Default::default() };
+    let p = dir.join("ekf.toml");
+    std::fs::write(&p, toml::to_string_pretty(&c).unwrap()).unwrap();
+    let out_dir = dir.join("run");
+    let o = out_dir.to_str().unwrap();
+    let out =
+        bootfly(&["pipeline", "--config", p.to_str().unwrap(), "--method", "dagger", "--out", o, "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let student = out_dir.join("student.bin");
+    let s = student.to_str().unwrap();
+    let gyro = "configs/env/gyro-noise.toml";
+    let ev = bootfly(&[
+        "eval",
+        "--policy",
+        s,
+        "--obs",
+        "corners-ekf",
+        "--env-config",
+        gyro,
+        "--trials",
+        "2",
+        "--max-steps",
+        "40",
+    ]);
+    let ev_out = String::from_utf8_lossy(&ev.stdout);
+    assert!(ev.status.success(), "{ev_out}\n{}", String::from_utf8_lossy(&ev.stderr));
+    assert!(ev_out.lines().any(|l| l.starts_with("SR")), "{ev_out}");
+}
