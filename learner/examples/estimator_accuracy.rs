@@ -13,7 +13,6 @@
 //! cargo run --release -p learner --example estimator_accuracy -- policy.bin [track] [steps_per_env]
 //! ```
 
-use nalgebra::Vector3;
 use sim::observation::teacher_layout as at;
 use sim::{
     EnvConfig, EpisodeStats, Estimator, FilterTuning, ImuNoise, TEACHER_OBS_DIM, VecEnv, teacher_observation,
@@ -63,21 +62,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     sensed
                         .copy_from_slice(&venv.teacher_obs()[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM]);
                     venv.envs()[i].sense_imu(&mut sensed);
-                    let g = &sensed[at::BODY_RATES];
-                    let gyro = Vector3::new(g[0] as f64, g[1] as f64, g[2] as f64);
-                    if step == 0 || venv.terminated()[i] || venv.truncated()[i] {
-                        filter.reset(&shared.cfg, &shared.track, &shared.vehicle);
-                        filter.observe_gyro(&gyro);
-                    } else {
-                        let mut a = [0.0f32; 4];
-                        a.copy_from_slice(&sensed[at::LAST_ACTION]);
-                        filter.predict(&shared.vehicle, &a, &gyro, shared.dt);
-                    }
-                    matched += filter.update(
-                        &shared.camera,
-                        &shared.track.gates,
-                        &venv.corner_frames()[i * c..(i + 1) * c],
-                    );
+                    let fresh = step == 0 || venv.terminated()[i] || venv.truncated()[i];
+                    matched +=
+                        filter.advance(shared, fresh, &sensed, &venv.corner_frames()[i * c..(i + 1) * c]);
                     frames += 1;
                     let e = &venv.envs()[i];
                     let s = e.state();
@@ -106,7 +93,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     if closed {
                         let mut last = [0.0f32; 4];
                         last.copy_from_slice(&row[at::LAST_ACTION]);
-                        let omega = gyro - filter.bias();
+                        let omega = filter.rates();
                         let gate = &shared.track.gates[e.next_gate()];
                         teacher_observation(
                             filter.position(),

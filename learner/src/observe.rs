@@ -518,17 +518,8 @@ impl Observer {
                     sensed.copy_from_slice(&state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM]);
                     // the filter reads the gyro (with the IMU's noise) and the command it sent
                     venv.envs()[i].sense_imu(&mut sensed);
-                    let rates = &sensed[teacher_layout::BODY_RATES];
-                    let gyro = nalgebra::Vector3::new(rates[0] as f64, rates[1] as f64, rates[2] as f64);
-                    if all_fresh || venv.terminated()[i] || venv.truncated()[i] {
-                        filter.reset(&shared.cfg, &shared.track, &shared.vehicle);
-                        filter.observe_gyro(&gyro);
-                    } else {
-                        let mut action = [0.0f32; 4];
-                        action.copy_from_slice(&sensed[teacher_layout::LAST_ACTION]);
-                        filter.predict(&shared.vehicle, &action, &gyro, shared.dt);
-                    }
-                    filter.update(&shared.camera, &shared.track.gates, now);
+                    let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i];
+                    filter.advance(shared, fresh, &sensed, now);
                     filter.write(&mut frame[c..]);
                 }
             }

@@ -19,9 +19,10 @@ use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, Vector2, Vector3, Vector4};
 use crate::camera::{MIN_DEPTH, MISSING};
 use crate::controller::{Command, motor_command};
 use crate::dynamics::QuadState;
+use crate::observation::teacher_layout as at;
 use crate::track::{Gate, Track};
 use crate::vehicle::{GRAVITY, Vehicle};
-use crate::{Camera, EnvConfig};
+use crate::{Camera, EnvConfig, EnvShared};
 
 /// Error-state dimension: δp, δv, δθ, δb.
 const N: usize = 12;
@@ -174,6 +175,29 @@ impl Estimator {
         self.matched
     }
 
+    /// One control step of an env as its student sees it: `sensed` is the privileged observation
+    /// as the IMU reads it ([`crate::Env::sense_imu`]: its body rates are the gyro, its last action
+    /// the command sent over the step), `frame` the newest corner frame. `fresh`: the env has just
+    /// started an episode, so the filter restarts instead of predicting. Returns the detections used.
+    pub fn advance(&mut self, shared: &EnvShared, fresh: bool, sensed: &[f32], frame: &[f32]) -> usize {
+        let rates = &sensed[at::BODY_RATES];
+        let gyro = Vector3::new(rates[0] as f64, rates[1] as f64, rates[2] as f64);
+        if fresh {
+            self.reset(&shared.cfg, &shared.track, &shared.vehicle);
+            self.observe_gyro(&gyro);
+        } else {
+            let mut action = [0.0f32; 4];
+            action.copy_from_slice(&sensed[at::LAST_ACTION]);
+            self.predict(&shared.vehicle, &action, &gyro, shared.dt);
+        }
+        self.update(&shared.camera, &shared.track.gates, frame)
+    }
+
+    /// The last gyro reading less the bias estimate, rad/s (body frame).
+    pub fn rates(&self) -> Vector3<f64> {
+        self.gyro.unwrap_or_default() - self.bias
+    }
+
     /// Takes a gyro reading without a step (at an episode's first frame).
     pub fn observe_gyro(&mut self, gyro: &Vector3<f64>) {
         self.gyro = Some(*gyro);
@@ -292,8 +316,7 @@ impl Estimator {
     /// of the last gyro reading less the bias estimate.
     pub fn write(&self, out: &mut [f32]) {
         assert_eq!(out.len(), ESTIMATE_DIM, "estimate buffer length");
-        let rates = self.gyro.unwrap_or_default() - self.bias;
-        let cols = [self.r.column(0).into_owned(), self.r.column(1).into_owned(), self.v, rates];
+        let cols = [self.r.column(0).into_owned(), self.r.column(1).into_owned(), self.v, self.rates()];
         for (chunk, x) in out.chunks_exact_mut(3).zip(cols) {
             for k in 0..3 {
                 chunk[k] = x[k] as f32;
