@@ -1,6 +1,7 @@
 //! An on-board state estimate for a corner-camera drone: an error-state extended Kalman filter
-//! that integrates the gyro and the commanded collective thrust through the vehicle's nominal
-//! model and corrects with the detected gate corners against the known track map.
+//! that integrates the gyro and the commanded action through the vehicle's nominal model (its
+//! low-level controller and motor lag included) and corrects with the detected gate corners
+//! against the known track map.
 //!
 //! Why: the corner students crash for want of a precise attitude and velocity (with the exact
 //! values in their frames they fly; with a few degrees of attitude error they do not — see
@@ -38,7 +39,7 @@ const BIAS: usize = 9;
 /// bias-corrected body rates (the privileged observation's `ROTATION..BODY_RATES` layout).
 pub const ESTIMATE_DIM: usize = 12;
 
-/// Most gate corners considered per frame (16 gates); a larger track keeps its nearest gates.
+/// Most gate corners considered per frame (16 gates, in track order; the builtin tracks have 7).
 const MAX_CANDIDATES: usize = 64;
 
 /// The filter's noise model. The start matches the env's reset (at rest, level, facing the
