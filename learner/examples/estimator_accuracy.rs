@@ -47,8 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 (env.camera.noise_px, env.camera.dropout) = (0.0, 0.0);
             }
             let mut venv = VecEnv::with_track(&env, track.clone(), n, 1)?;
-            let mut filters: Vec<_> =
-                (0..n).map(|_| Estimator::new(&env, &track, &venv.shared().vehicle, tuning)).collect();
+            let mut filters: Vec<_> = (0..n).map(|_| Estimator::new(venv.shared(), tuning)).collect();
             let mut act = vec![0.0f32; n * 4];
             let mut obs = vec![0.0f32; n * TEACHER_OBS_DIM];
             let mut eps: Vec<EpisodeStats> = Vec::new();

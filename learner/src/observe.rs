@@ -400,9 +400,7 @@ impl Observer {
                 }
                 let estimators = if s.mode() == ObsMode::CornersEkf {
                     let shared = venv.shared();
-                    (0..n)
-                        .map(|_| Estimator::new(cfg, &shared.track, &shared.vehicle, FilterTuning::default()))
-                        .collect()
+                    (0..n).map(|_| Estimator::new(shared, FilterTuning::default())).collect()
                 } else {
                     Vec::new()
                 };

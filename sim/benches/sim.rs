@@ -112,13 +112,13 @@ fn estimator_steps(c: &mut Criterion) {
     let env = Env::new(&shared, 0, 3);
     let mut frame = vec![0.0f32; cfg.corner_dim()];
     env.write_corner_frame(&mut frame);
-    let mut filter = Estimator::new(&cfg, &shared.track, &shared.vehicle, FilterTuning::default());
+    let mut filter = Estimator::new(&shared, FilterTuning::default());
     let hover = [-0.26f32, 0.0, 0.0, 0.0];
     let mut group = c.benchmark_group("estimator");
     group.throughput(Throughput::Elements(1));
     group.bench_function("predict_and_update", |b| {
         b.iter(|| {
-            filter.reset(&cfg, &shared.track, &shared.vehicle);
+            filter.reset(&shared);
             filter.predict(&shared.vehicle, &hover, &Vector3::zeros(), shared.dt);
             black_box(filter.update(&shared.camera, &shared.track.gates, black_box(&frame)))
         })

@@ -21,9 +21,9 @@ use crate::camera::{MIN_DEPTH, MISSING};
 use crate::controller::{Command, motor_command};
 use crate::dynamics::QuadState;
 use crate::observation::teacher_layout as at;
-use crate::track::{Gate, Track};
+use crate::track::Gate;
 use crate::vehicle::{GRAVITY, Vehicle};
-use crate::{Camera, EnvConfig, EnvShared};
+use crate::{Camera, EnvShared};
 
 /// Error-state dimension: δp, δv, δθ, δb.
 const N: usize = 12;
@@ -96,8 +96,6 @@ pub struct Estimator {
     gyro: Option<Vector3<f64>>,
     /// Pixel noise variance of a detection, px² (uniform ±noise_px: noise_px²/3).
     pixel_var: f64,
-    /// Corners matched and used in the last update.
-    matched: usize,
 }
 
 /// A predicted corner: the world point and its pixel.
@@ -109,9 +107,9 @@ struct Candidate {
 }
 
 impl Estimator {
-    /// A filter for `env`'s camera, at the start of an episode on `track`.
-    pub fn new(env: &EnvConfig, track: &Track, vehicle: &Vehicle, tuning: FilterTuning) -> Self {
-        let noise = env.camera.noise_px;
+    /// A filter for `shared`'s camera, vehicle and track, at the start of an episode.
+    pub fn new(shared: &EnvShared, tuning: FilterTuning) -> Self {
+        let noise = shared.cfg.camera.noise_px;
         let mut e = Self {
             tuning,
             p: Vector3::zeros(),
@@ -123,21 +121,20 @@ impl Estimator {
             gyro: None,
             // ≥ 1 px: quantisation and the clamp at the image border, even without noise
             pixel_var: (noise * noise / 3.0).max(1.0),
-            matched: 0,
         };
-        e.reset(env, track, vehicle);
+        e.reset(shared);
         e
     }
 
     /// A new episode: at rest, level, facing the start yaw, at the start cube's centre.
-    pub fn reset(&mut self, env: &EnvConfig, track: &Track, vehicle: &Vehicle) {
-        let t = &self.tuning;
+    pub fn reset(&mut self, shared: &EnvShared) {
+        let (track, t) = (&shared.track, &self.tuning);
         self.p = track.start_position;
         self.v = Vector3::zeros();
         self.r = *Rotation3::from_axis_angle(&Vector3::z_axis(), track.start_yaw).matrix();
         self.bias = Vector3::zeros();
         // uniform in a cube of side s: σ = s/√12 per axis
-        let pos_std = env.start_cube / 12f64.sqrt();
+        let pos_std = shared.cfg.start_cube / 12f64.sqrt();
         let mut diag = [0.0; N];
         for k in 0..3 {
             diag[P + k] = pos_std * pos_std;
@@ -146,9 +143,8 @@ impl Estimator {
             diag[BIAS + k] = t.start_bias * t.start_bias;
         }
         self.cov = Cov::from_diagonal(&SMatrix::<f64, N, 1>::from_row_slice(&diag));
-        self.motors = vehicle.hover_motor_speeds();
+        self.motors = shared.vehicle.hover_motor_speeds();
         self.gyro = None;
-        self.matched = 0;
     }
 
     /// Position estimate, world frame, m.
@@ -166,16 +162,6 @@ impl Estimator {
         &self.r
     }
 
-    /// Gyro bias estimate, rad/s.
-    pub fn bias(&self) -> &Vector3<f64> {
-        &self.bias
-    }
-
-    /// Corners matched and used by the last [`update`](Self::update).
-    pub fn matched(&self) -> usize {
-        self.matched
-    }
-
     /// One control step of an env as its student sees it: `sensed` is the privileged observation
     /// as the IMU reads it ([`crate::Env::sense_imu`]: its body rates are the gyro, its last action
     /// the command sent over the step), `frame` the newest corner frame. `fresh`: the env has just
@@ -184,7 +170,7 @@ impl Estimator {
         let rates = &sensed[at::BODY_RATES];
         let gyro = Vector3::new(rates[0] as f64, rates[1] as f64, rates[2] as f64);
         if fresh {
-            self.reset(&shared.cfg, &shared.track, &shared.vehicle);
+            self.reset(shared);
             self.observe_gyro(&gyro);
         } else {
             let mut action = [0.0f32; 4];
@@ -309,7 +295,6 @@ impl Estimator {
             self.inject(&dx);
             used += 1;
         }
-        self.matched = used;
         used
     }
 
@@ -373,8 +358,8 @@ fn orthonormalize(r: &mut Matrix3<f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::track::GateGeometry;
-    use crate::{Env, EnvShared, ScriptedPilot};
+    use crate::track::{GateGeometry, Track};
+    use crate::{Env, EnvConfig, ScriptedPilot};
 
     fn splits(noisy: bool) -> EnvShared {
         let mut cfg = EnvConfig { student_obs: true, history: 1, ..EnvConfig::default() };
@@ -385,7 +370,7 @@ mod tests {
     }
 
     fn filter(shared: &EnvShared) -> Estimator {
-        Estimator::new(&shared.cfg, &shared.track, &shared.vehicle, FilterTuning::default())
+        Estimator::new(shared, FilterTuning::default())
     }
 
     fn attitude_error_deg(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
