@@ -133,6 +133,10 @@ pub struct EvalArgs {
     /// size of a position jump, m
     #[arg(long, default_value_t = 0.5)]
     pub jump_size: f64,
+    /// the `--obs corners-ekf` filter's position process noise, m per step (`filter.position` of
+    /// a pipeline config; 0 unless given)
+    #[arg(long)]
+    pub filter_position: Option<f64>,
     /// also write the report as JSON here (with `--seeds`, the pooled report)
     #[arg(long)]
     pub json: Option<PathBuf>,

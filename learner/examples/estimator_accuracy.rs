@@ -15,7 +15,8 @@
 
 use sim::observation::teacher_layout as at;
 use sim::{
-    EnvConfig, EpisodeStats, Estimator, FilterTuning, ImuNoise, TEACHER_OBS_DIM, VecEnv, teacher_observation,
+    Disturbances, EnvConfig, EpisodeStats, Estimator, FilterTuning, ImuNoise, TEACHER_OBS_DIM, VecEnv,
+    teacher_observation,
 };
 
 mod teacher_probe;
@@ -26,7 +27,7 @@ const LOST: f64 = 1.0;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let teacher_probe::ProbeArgs { teacher, track_name: name, track, steps } = teacher_probe::parse()?;
     let n = 32;
-    let (tuning, clean) = tuning_args()?;
+    let (tuning, clean, disturbances) = tuning_args()?;
     let gyros = [
         ("exact gyro", ImuNoise::default()),
         (
@@ -41,6 +42,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 imu_noise,
                 student_obs: true,
                 history: 1,
+                disturbances,
                 ..EnvConfig::default()
             };
             if clean {
@@ -144,10 +146,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// `key=value` arguments after the probe's three set [`FilterTuning`] fields; `clean` switches
-/// the camera's noise and dropout off.
-fn tuning_args() -> Result<(FilterTuning, bool), Box<dyn std::error::Error>> {
+/// `key=value` arguments after the probe's three set [`FilterTuning`] fields or, for
+/// `blackout_prob`, `jump_prob` and `jump_size`, the env's evaluation disturbances (paper
+/// Table 3); `clean` switches the camera's noise and dropout off.
+fn tuning_args() -> Result<(FilterTuning, bool, Disturbances), Box<dyn std::error::Error>> {
     let mut t = FilterTuning::default();
+    let mut d = Disturbances::default();
     let mut clean = false;
     for arg in std::env::args().skip(4) {
         if arg == "clean" {
@@ -160,12 +164,16 @@ fn tuning_args() -> Result<(FilterTuning, bool), Box<dyn std::error::Error>> {
             "start_attitude" => t.start_attitude = value,
             "start_bias" => t.start_bias = value,
             "accel" => t.accel = value,
+            "position" => t.position = value,
             "gyro" => t.gyro = value,
             "bias_walk" => t.bias_walk = value,
             "gate_chi2" => t.gate_chi2 = value,
             "ambiguity" => t.ambiguity = value,
-            _ => return Err(format!("{key}: not a FilterTuning field").into()),
+            "blackout_prob" => d.blackout_prob = value,
+            "jump_prob" => d.jump_prob = value,
+            "jump_size" => d.jump_size = value,
+            _ => return Err(format!("{key}: not a FilterTuning or Disturbances field").into()),
         }
     }
-    Ok((t, clean))
+    Ok((t, clean, d))
 }

@@ -216,12 +216,14 @@ impl PixelCamera {
 pub struct StudentObs {
     mode: ObsMode,
     camera: Option<PixelCamera>,
+    /// The on-board filter of `CornersEkf` (unused by the other modes).
+    filter: FilterTuning,
 }
 
 impl StudentObs {
     /// Gate corners only (what `sim` computes by itself).
     pub fn corners() -> Self {
-        Self { mode: ObsMode::Corners, camera: None }
+        Self { mode: ObsMode::Corners, camera: None, filter: FilterTuning::default() }
     }
 
     /// `mode` with its camera; pixel modes need one, corners none.
@@ -230,9 +232,19 @@ impl StudentObs {
             (true, false) => {
                 Err(LearnerError::Config { key: "obs", reason: format!("{mode:?} needs an image encoder") })
             }
-            (false, true) => Ok(Self { mode, camera: None }),
-            _ => Ok(Self { mode, camera }),
+            (false, true) => Ok(Self { mode, camera: None, filter: FilterTuning::default() }),
+            _ => Ok(Self { mode, camera, filter: FilterTuning::default() }),
         }
+    }
+
+    /// The same observation with `filter` as the `CornersEkf` filter's tuning.
+    pub fn with_filter(self, filter: FilterTuning) -> Self {
+        Self { filter, ..self }
+    }
+
+    /// The tuning of the `CornersEkf` filter.
+    pub fn filter(&self) -> &FilterTuning {
+        &self.filter
     }
 
     /// A pixel student looking through the default scene at the resolution of the frozen encoder
@@ -400,7 +412,7 @@ impl Observer {
                 }
                 let estimators = if s.mode() == ObsMode::CornersEkf {
                     let shared = venv.shared();
-                    (0..n).map(|_| Estimator::new(shared, FilterTuning::default())).collect()
+                    (0..n).map(|_| Estimator::new(shared, *s.filter())).collect()
                 } else {
                     Vec::new()
                 };
@@ -508,18 +520,20 @@ impl Observer {
                 let shared = venv.shared();
                 let c = f - ESTIMATE_DIM;
                 let OwnWindows { frames, estimators, .. } = own;
-                let mut sensed = [0.0f32; TEACHER_OBS_DIM];
-                for (i, (frame, filter)) in frames.chunks_exact_mut(f).zip(estimators.iter_mut()).enumerate()
-                {
-                    let now = &corners[i * c..(i + 1) * c];
-                    frame[..c].copy_from_slice(now);
-                    sensed.copy_from_slice(&state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM]);
-                    // the filter reads the gyro (with the IMU's noise) and the command it sent
-                    venv.envs()[i].sense_imu(&mut sensed);
-                    let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i];
-                    filter.advance(shared, fresh, &sensed, now);
-                    filter.write(&mut frame[c..]);
-                }
+                // each env's filter is independent of the others': over the rayon pool
+                frames.par_chunks_exact_mut(f).zip(estimators.par_iter_mut()).enumerate().for_each(
+                    |(i, (frame, filter))| {
+                        let now = &corners[i * c..(i + 1) * c];
+                        frame[..c].copy_from_slice(now);
+                        let mut sensed = [0.0f32; TEACHER_OBS_DIM];
+                        sensed.copy_from_slice(&state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM]);
+                        // the filter reads the gyro (with the IMU's noise) and the command it sent
+                        venv.envs()[i].sense_imu(&mut sensed);
+                        let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i];
+                        filter.advance(shared, fresh, &sensed, now);
+                        filter.write(&mut frame[c..]);
+                    },
+                );
             }
             None if !extra.is_empty() => {
                 let (corners, state) = (venv.corner_frames(), venv.teacher_obs());

@@ -16,6 +16,7 @@
 //! is over the 12-d error [δp, δv, δθ, δb] with R = R̂·Exp(δθ) (an error in the body frame).
 
 use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, Vector2, Vector3, Vector4};
+use serde::{Deserialize, Serialize};
 
 use crate::camera::{MIN_DEPTH, MISSING};
 use crate::controller::{Command, motor_command};
@@ -45,7 +46,8 @@ const MAX_CANDIDATES: usize = 64;
 /// The filter's noise model. The start matches the env's reset (at rest, level, facing the
 /// track's start yaw, somewhere in the start cube); the process noise covers what the nominal model
 /// misses (the thrust the motors really deliver, the rate loop, actuation noise).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct FilterTuning {
     /// Std of the start attitude per axis, rad.
     pub start_attitude: f64,
@@ -53,6 +55,10 @@ pub struct FilterTuning {
     pub start_bias: f64,
     /// Unmodelled acceleration, m/s² (white, per control step).
     pub accel: f64,
+    /// Unmodelled change of position, m per control step (white): a sudden displacement, such as
+    /// the paper's positional disturbance, is then corrected in the position rather than read as
+    /// a velocity.
+    pub position: f64,
     /// Gyro white noise the filter assumes, rad/s per control step.
     pub gyro: f64,
     /// Random walk of the gyro bias, rad/s per √s.
@@ -65,12 +71,34 @@ pub struct FilterTuning {
     pub ambiguity: f64,
 }
 
+impl FilterTuning {
+    /// The first field that is negative or not finite, if any (every field is a std, a variance
+    /// or a χ² bound).
+    pub fn invalid_field(&self) -> Option<&'static str> {
+        let t = self;
+        [
+            ("start_attitude", t.start_attitude),
+            ("start_bias", t.start_bias),
+            ("accel", t.accel),
+            ("position", t.position),
+            ("gyro", t.gyro),
+            ("bias_walk", t.bias_walk),
+            ("gate_chi2", t.gate_chi2),
+            ("ambiguity", t.ambiguity),
+        ]
+        .into_iter()
+        .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+        .map(|(k, _)| k)
+    }
+}
+
 impl Default for FilterTuning {
     fn default() -> Self {
         Self {
             start_attitude: 0.01,
             start_bias: 0.03,
             accel: 1.0,
+            position: 0.0,
             gyro: 0.06,
             bias_walk: 0.002,
             gate_chi2: 13.8,
@@ -226,7 +254,9 @@ impl Estimator {
         self.cov = f * self.cov * f.transpose();
         let t = &self.tuning;
         let (qv, qt, qb) = ((t.accel * dt).powi(2), (t.gyro * dt).powi(2), t.bias_walk.powi(2) * dt);
+        let qp = t.position * t.position;
         for k in 0..3 {
+            self.cov[(P + k, P + k)] += qp;
             self.cov[(V + k, V + k)] += qv;
             self.cov[(THETA + k, THETA + k)] += qt;
             self.cov[(BIAS + k, BIAS + k)] += qb;
@@ -380,6 +410,17 @@ mod tests {
     /// The scripted pilot flies `steps` steps of SplitS with the filter beside it; returns the
     /// attitude (°), velocity (m/s) and position (m) errors after the first half second.
     fn fly(shared: &EnvShared, filter: &mut Estimator, steps: usize) -> [Vec<f64>; 3] {
+        fly_kicked(shared, filter, steps, None)
+    }
+
+    /// [`fly`], with the filter's position estimate displaced by `kick.1` before step `kick.0`:
+    /// to the filter, the same surprise as the drone's position jumping by −`kick.1`.
+    fn fly_kicked(
+        shared: &EnvShared,
+        filter: &mut Estimator,
+        steps: usize,
+        kick: Option<(usize, Vector3<f64>)>,
+    ) -> [Vec<f64>; 3] {
         let mut env = Env::new(shared, 0, 4);
         let pilot = ScriptedPilot::default();
         let mut frame = vec![0.0f32; shared.cfg.corner_dim()];
@@ -388,6 +429,9 @@ mod tests {
         filter.update(&shared.camera, &shared.track.gates, &frame);
         let mut errors = [Vec::new(), Vec::new(), Vec::new()];
         for step in 0..steps {
+            if let Some((_, by)) = kick.filter(|k| k.0 == step) {
+                filter.p += by;
+            }
             let action = pilot.act(&env);
             let r = env.step(shared, &action);
             assert!(!r.terminated, "the pilot crashed at step {step}");
@@ -467,6 +511,30 @@ mod tests {
         f.p += Vector3::new(0.25, -0.25, 0.2);
         let [_, _, pos] = fly(&shared, &mut f, 120);
         assert!(max(&pos[pos.len() - 30..]) < 0.1, "position error at the end {:?}", &pos[pos.len() - 5..]);
+    }
+
+    /// A sudden 0.1 m displacement (the paper's positional disturbance): with the position
+    /// process noise on, the filter takes more of it out of the position and reads less of it as
+    /// a velocity. Averaged over kicks along the lap (one transient is noisy).
+    #[test]
+    fn a_position_jump_is_read_less_as_a_velocity_with_the_position_noise() {
+        let shared = splits(true);
+        let peak_velocity_error = |position: f64| {
+            let kicks: Vec<usize> = (100..800).step_by(50).collect();
+            let total: f64 = kicks
+                .iter()
+                .map(|&at| {
+                    let mut f = Estimator::new(&shared, FilterTuning { position, ..FilterTuning::default() });
+                    let [_, vel, _] =
+                        fly_kicked(&shared, &mut f, at + 31, Some((at, Vector3::new(0.08, -0.05, 0.03))));
+                    // errors are recorded from step 30 on
+                    max(&vel[at - 30..])
+                })
+                .sum();
+            total / kicks.len() as f64
+        };
+        let (off, on) = (peak_velocity_error(0.0), peak_velocity_error(0.03));
+        assert!(on < 0.8 * off, "mean peak velocity error after a jump: {on:.3} with, {off:.3} m/s without");
     }
 
     #[test]

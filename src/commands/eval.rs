@@ -8,7 +8,7 @@ use learner::pipeline::ObsMode;
 use learner::{ActorInput, PixelCamera, StudentObs, evaluate_policy};
 use policy::burn::tensor::Device;
 use policy::{NetConfig, Policy};
-use sim::{Disturbances, EnvConfig, EvalConfig, EvalReport, ScriptedPilot, VecEnv};
+use sim::{Disturbances, EnvConfig, EvalConfig, EvalReport, FilterTuning, ScriptedPilot, VecEnv};
 
 use crate::cli::{EvalArgs, PilotKind};
 use crate::commands::pipeline::ObsArg;
@@ -22,6 +22,7 @@ fn policy_input(
     policy: &Policy,
     mode: ObsMode,
     encoder: Option<&Path>,
+    filter: FilterTuning,
     env: &mut EnvConfig,
 ) -> anyhow::Result<ActorInput> {
     let NetConfig::Tcn { tcn, .. } = &policy.config().net else { return Ok(ActorInput::Teacher) };
@@ -34,7 +35,7 @@ fn policy_input(
         (m, None) if m.uses_pixels() => {
             bail!("--obs pixels, both and pixels-delta need --encoder (the student's frozen encoder)")
         }
-        (m, _) => StudentObs::new(m, None)?,
+        (m, _) => StudentObs::new(m, None)?.with_filter(filter),
     };
     if policy.obs_dim() != obs.window_dim(env) {
         let (given, frame) = (obs.frame_dim(env), policy.obs_dim() / env.history.max(1));
@@ -119,7 +120,14 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
                 policy = policy.with_deterministic(mode.into());
             }
             println!("action    deterministic = {:?}", policy.config().deterministic);
-            let input = policy_input(&policy, a.obs.into(), a.encoder.as_deref(), &mut env_cfg)?;
+            let mut filter = FilterTuning::default();
+            if let Some(q) = a.filter_position {
+                filter.position = q;
+            }
+            if filter.invalid_field().is_some() {
+                return Err(ConfigError::new("eval.filter_position", "must be finite and ≥ 0").into());
+            }
+            let input = policy_input(&policy, a.obs.into(), a.encoder.as_deref(), filter, &mut env_cfg)?;
             let reads_imu = matches!(&input, ActorInput::Student(s) if s.mode().reads_imu());
             if env_cfg.imu_noise.is_on() && !reads_imu {
                 return Err(refuse_imu_noise().into());

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use policy::{ActorConfig, NetConfig};
 use serde::{Deserialize, Serialize};
-use sim::{EnvConfig, EvalConfig, RenderConfig, ScriptedPilot, TEACHER_OBS_DIM};
+use sim::{EnvConfig, EvalConfig, FilterTuning, RenderConfig, ScriptedPilot, TEACHER_OBS_DIM};
 
 use crate::encoder_pretrain::PretrainConfig;
 use crate::error::LearnerError;
@@ -113,6 +113,8 @@ pub struct PipelineConfig {
     pub teacher: TeacherPhase,
     /// Renderer and frozen encoder of pixel students (unused with corners).
     pub pixels: PixelsConfig,
+    /// The on-board state estimator of `obs = "corners_ekf"` (unused otherwise).
+    pub filter: FilterTuning,
     /// An imitation-trained student (`student.bin` / `il/student.bin` of another run) to start RL
     /// from: skips Phase II (and Phase I, unless `teacher.path` or `teacher.pilot` is given for
     /// the table). Lets several fine-tuning methods share one imitation phase.
@@ -151,6 +153,7 @@ impl PipelineConfig {
             env,
             teacher: TeacherPhase::default(),
             pixels: PixelsConfig::default(),
+            filter: FilterTuning::default(),
             il_init: None,
             student: ActorConfig::student_corners(32),
             il: ImitationConfig::paper_schedule(),
@@ -266,6 +269,9 @@ impl PipelineConfig {
             return bad("history", "must be ≥ 1".into());
         }
         self.env.validate()?;
+        if let Some(field) = self.filter.invalid_field() {
+            return bad("filter", format!("filter.{field} must be finite and ≥ 0"));
+        }
         if self.env.imu_noise.is_on() && !self.obs.reads_imu() {
             return bad(
                 "env.imu_noise",
@@ -424,6 +430,18 @@ mod tests {
         assert!(c.validate().is_ok());
         assert_eq!(c.student.obs_dim(), 16 * (32 + 128));
         assert!(PipelineConfig::preset("huge", Method::Ours, "splits").is_err());
+        // The on-board filter's tuning is a table of stds and bounds: none may be negative.
+        let mut c = PipelineConfig::preset("paper", Method::Ours, "splits").unwrap();
+        c.filter.position = -0.1;
+        match c.validate() {
+            Err(LearnerError::Config { key: "filter", reason }) => {
+                assert!(reason.contains("filter.position"))
+            }
+            other => panic!("{other:?}"),
+        }
+        let parsed: PipelineConfig = toml::from_str("[filter]\nposition = 0.03\n").unwrap();
+        assert_eq!(parsed.filter, FilterTuning { position: 0.03, ..FilterTuning::default() });
+        assert!(toml::from_str::<PipelineConfig>("[filter]\nposition_noise = 0.03\n").is_err());
         // α from training episodes needs windows that full-length episodes can end in.
         let mut c = PipelineConfig::preset("paper", Method::Ours, "splits").unwrap();
         c.rl.adaptive.alpha_source = crate::finetune::AlphaSource::Rollout;

@@ -235,7 +235,7 @@ fn student_obs(
     summary: &mut RunSummary,
 ) -> Result<StudentObs, LearnerError> {
     if !cfg.obs.uses_pixels() {
-        return StudentObs::new(cfg.obs, None);
+        return Ok(StudentObs::new(cfg.obs, None)?.with_filter(cfg.filter));
     }
     let own = dir.join("encoder");
     let path = cfg.pixels.encoder.clone().unwrap_or_else(|| own.join("encoder.bin"));
