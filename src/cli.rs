@@ -137,6 +137,11 @@ pub struct EvalArgs {
     /// a pipeline config; 0 unless given)
     #[arg(long)]
     pub filter_position: Option<f64>,
+    /// the `--obs corners-ekf` filter fills the corner frame with the corners it expected and
+    /// nobody detected (`filter.fill_missing` of a pipeline config; a student trained with it
+    /// needs it)
+    #[arg(long)]
+    pub filter_fill: bool,
     /// also write the report as JSON here (with `--seeds`, the pooled report)
     #[arg(long)]
     pub json: Option<PathBuf>,

@@ -531,6 +531,9 @@ impl Observer {
                         venv.envs()[i].sense_imu(&mut sensed);
                         let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i];
                         filter.advance(shared, fresh, &sensed, now);
+                        if filter.tuning().fill_missing {
+                            filter.fill_missing(&shared.camera, &mut frame[..c]);
+                        }
                         filter.write(&mut frame[c..]);
                     },
                 );
@@ -1027,6 +1030,42 @@ mod tests {
             assert_eq!(frame[..32], noisy_frames[i * f..i * f + 32], "env {i}: the camera is not the IMU");
         }
         assert!(ObsMode::CornersEkf.reads_imu(), "a config may give it gyro noise");
+    }
+
+    /// With `fill_missing`, a corners + filter frame of a blacked-out camera carries the corners
+    /// the filter predicts; without it, the blank frame the env produced.
+    #[test]
+    fn a_filling_filter_completes_blacked_out_corner_frames() {
+        let mut env = EnvConfig { student_obs: true, history: 2, ..EnvConfig::default() };
+        env.disturbances.blackout_prob = 1.0;
+        let c = env.corner_dim();
+        let f = c + ESTIMATE_DIM;
+        let run = |fill_missing: bool| {
+            let tuning = FilterTuning { fill_missing, ..FilterTuning::default() };
+            let obs = StudentObs::new(ObsMode::CornersEkf, None).unwrap().with_filter(tuning);
+            let mut venv = VecEnv::new(&env, 2, 3).unwrap();
+            let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+            o.begin(&venv).unwrap();
+            for _ in 0..5 {
+                venv.step(&[0.0; 8]);
+                o.advance(&venv).unwrap();
+            }
+            assert!(
+                venv.corner_frames().iter().all(|&x| x == sim::camera::MISSING),
+                "the camera is blacked out"
+            );
+            o.frames(&venv).to_vec()
+        };
+        let (blank, filled) = (run(false), run(true));
+        for i in 0..2 {
+            assert!(blank[i * f..i * f + c].iter().all(|&x| x == sim::camera::MISSING), "env {i}");
+            let shown =
+                filled[i * f..i * f + c].chunks_exact(2).filter(|p| p[0] != sim::camera::MISSING).count();
+            // from the start several gates are in view: at least the first one's four corners
+            assert!(shown >= 4, "env {i}: {:?}", &filled[i * f..i * f + c]);
+            let us: Vec<f32> = filled[i * f..i * f + 2 * shown].iter().step_by(2).copied().collect();
+            assert!(us.windows(2).all(|w| w[0] <= w[1]), "u-sorted: {us:?}");
+        }
     }
 
     #[test]

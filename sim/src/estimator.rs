@@ -69,6 +69,10 @@ pub struct FilterTuning {
     /// A detection is left out when its second-nearest prediction is within this much (in squared
     /// Mahalanobis distance) of its nearest: an ambiguous match does more harm than a lost one.
     pub ambiguity: f64,
+    /// Not a noise setting but what the filter hands on: fill the student's corner frame with the
+    /// predicted pixels of the gate corners it expected in view and no detection accounts for
+    /// (dropouts, blacked-out frames; see [`Estimator::fill_missing`]).
+    pub fill_missing: bool,
 }
 
 impl FilterTuning {
@@ -103,6 +107,7 @@ impl Default for FilterTuning {
             bias_walk: 0.002,
             gate_chi2: 13.8,
             ambiguity: 4.0,
+            fill_missing: false,
         }
     }
 }
@@ -124,6 +129,9 @@ pub struct Estimator {
     gyro: Option<Vector3<f64>>,
     /// Pixel noise variance of a detection, px² (uniform ±noise_px: noise_px²/3).
     pixel_var: f64,
+    /// The last update's predicted corners that no detection claimed (for [`Self::fill_missing`]).
+    unclaimed: [Candidate; MAX_CANDIDATES],
+    n_unclaimed: usize,
 }
 
 /// A predicted corner: the world point and its pixel.
@@ -149,6 +157,8 @@ impl Estimator {
             gyro: None,
             // ≥ 1 px: quantisation and the clamp at the image border, even without noise
             pixel_var: (noise * noise / 3.0).max(1.0),
+            unclaimed: [Candidate::default(); MAX_CANDIDATES],
+            n_unclaimed: 0,
         };
         e.reset(shared);
         e
@@ -173,6 +183,12 @@ impl Estimator {
         self.cov = Cov::from_diagonal(&SMatrix::<f64, N, 1>::from_row_slice(&diag));
         self.motors = shared.vehicle.hover_motor_speeds();
         self.gyro = None;
+        self.n_unclaimed = 0;
+    }
+
+    /// The tuning it was made with.
+    pub fn tuning(&self) -> &FilterTuning {
+        &self.tuning
     }
 
     /// Position estimate, world frame, m.
@@ -309,8 +325,11 @@ impl Estimator {
             }
         }
         let mut used = 0;
+        self.n_unclaimed = 0;
         for (cand, &(_, d)) in candidates.iter().zip(&claim) {
             if d == usize::MAX {
+                self.unclaimed[self.n_unclaimed] = *cand;
+                self.n_unclaimed += 1;
                 continue;
             }
             // relinearise at the estimate the earlier detections of this frame have moved
@@ -326,6 +345,50 @@ impl Estimator {
             used += 1;
         }
         used
+    }
+
+    /// Completes `frame` (the corner frame the last [`Self::update`] read, in the camera's u-sorted
+    /// layout) with the corners the filter expected in view that no detection accounts for: each
+    /// unclaimed prediction with no detection inside its χ² gate is added at its pixel projected
+    /// from the corrected estimate, nearest first while slots are free, and the frame is sorted by
+    /// u (then v) again. A blacked-out frame becomes the filter's prediction of it. Returns the
+    /// number of corners added.
+    pub fn fill_missing(&self, camera: &Camera, frame: &mut [f32]) -> usize {
+        let cfg = camera.config();
+        let (w, h) = (cfg.width as f64, cfg.height as f64);
+        let slots = frame.len() / 2;
+        let mut pairs = [(0.0f32, 0.0f32, 0.0f64); crate::camera::MAX_SLOTS + MAX_CANDIDATES];
+        let mut n = 0;
+        for pair in frame.chunks_exact(2).filter(|p| p[0] != MISSING) {
+            pairs[n] = (pair[0], pair[1], 0.0);
+            n += 1;
+        }
+        let detected = n;
+        for cand in &self.unclaimed[..self.n_unclaimed] {
+            let near_a_detection = pairs[..detected].iter().any(|&(u, v, _)| {
+                let e = Vector2::new(u as f64 * w, v as f64 * h) - cand.pixel;
+                (e.transpose() * cand.s_inv * e)[0] < self.tuning.gate_chi2
+            });
+            if near_a_detection {
+                continue;
+            }
+            let Some((pixel, _)) = self.project(camera, &cand.point) else { continue };
+            let depth = (self.r.tr_mul(&(cand.point - self.p))).norm();
+            pairs[n] = ((pixel.x / w) as f32, (pixel.y / h) as f32, depth);
+            n += 1;
+        }
+        pairs[detected..n].sort_unstable_by(|a, b| a.2.total_cmp(&b.2));
+        let total = n.min(slots);
+        let shown = &mut pairs[..total];
+        shown.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        for (i, pair) in frame.chunks_exact_mut(2).enumerate() {
+            if i < total {
+                (pair[0], pair[1]) = (shown[i].0, shown[i].1);
+            } else {
+                pair.fill(MISSING);
+            }
+        }
+        total - detected
     }
 
     /// The estimate in the privileged observation's layout (see [`ESTIMATE_DIM`]), with the rates
@@ -535,6 +598,55 @@ mod tests {
         };
         let (off, on) = (peak_velocity_error(0.0), peak_velocity_error(0.03));
         assert!(on < 0.8 * off, "mean peak velocity error after a jump: {on:.3} with, {off:.3} m/s without");
+    }
+
+    /// After half a lap of noisy corners, a blacked-out frame is filled with the corners in
+    /// view where the noise-free camera puts them (to a few pixels), and a frame with every
+    /// corner detected gets nothing added.
+    #[test]
+    fn a_blank_frame_is_filled_with_the_predicted_corners_and_a_full_one_is_left_alone() {
+        let shared = splits(true);
+        let tuning = FilterTuning { fill_missing: true, ..FilterTuning::default() };
+        let mut f = Estimator::new(&shared, tuning);
+        let mut env = Env::new(&shared, 0, 4);
+        let pilot = ScriptedPilot::default();
+        let mut frame = vec![0.0f32; shared.cfg.corner_dim()];
+        env.write_corner_frame(&mut frame);
+        f.observe_gyro(&env.state().body_rates);
+        f.update(&shared.camera, &shared.track.gates, &frame);
+        let (mut checked, mut rng) = (0, crate::Rng::new(1));
+        for step in 0..450 {
+            let action = pilot.act(&env);
+            assert!(!env.step(&shared, &action).terminated, "the pilot crashed at step {step}");
+            let s = env.state();
+            let mut clean = vec![0.0f32; frame.len()];
+            let (p, r) = (s.position, s.rotation());
+            shared.camera.corner_observation(&p, &r, &shared.track.gates, &mut rng, false, &mut clean);
+            f.predict(&shared.vehicle, &action, &s.body_rates, shared.dt);
+            if step < 300 || step % 10 != 0 {
+                env.write_corner_frame(&mut frame);
+                f.update(&shared.camera, &shared.track.gates, &frame);
+                continue;
+            }
+            // every tenth frame of the last 150 steps: blank, then (after that update) every
+            // corner of the clean camera
+            let mut blank = vec![MISSING; frame.len()];
+            assert_eq!(f.update(&shared.camera, &shared.track.gates, &blank), 0);
+            let added = f.fill_missing(&shared.camera, &mut blank);
+            let visible = clean.chunks_exact(2).filter(|p| p[0] != MISSING).count();
+            assert_eq!(added, visible, "step {step}: filled {blank:?}, the camera sees {clean:?}");
+            let (w, h) = (shared.camera.config().width as f32, shared.camera.config().height as f32);
+            for (a, b) in blank.chunks_exact(2).zip(clean.chunks_exact(2)).take(visible) {
+                let err = ((a[0] - b[0]) * w).hypot((a[1] - b[1]) * h);
+                assert!(err < 15.0, "step {step}: a filled corner {err} px off");
+            }
+            let mut full = clean.clone();
+            f.update(&shared.camera, &shared.track.gates, &full);
+            assert_eq!(f.fill_missing(&shared.camera, &mut full), 0, "step {step}: nothing is missing");
+            assert_eq!(full, clean);
+            checked += 1;
+        }
+        assert!(checked >= 10);
     }
 
     #[test]

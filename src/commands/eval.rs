@@ -120,7 +120,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
                 policy = policy.with_deterministic(mode.into());
             }
             println!("action    deterministic = {:?}", policy.config().deterministic);
-            let mut filter = FilterTuning::default();
+            let mut filter = FilterTuning { fill_missing: a.filter_fill, ..FilterTuning::default() };
             if let Some(q) = a.filter_position {
                 filter.position = q;
             }

@@ -272,6 +272,12 @@ impl PipelineConfig {
         if let Some(field) = self.filter.invalid_field() {
             return bad("filter", format!("filter.{field} must be finite and ≥ 0"));
         }
+        if self.filter.fill_missing && self.env.camera.order != sim::CornerOrder::U {
+            return bad(
+                "filter.fill_missing",
+                "fills the u-sorted corner frame: needs camera.order \"u\"".into(),
+            );
+        }
         if self.env.imu_noise.is_on() && !self.obs.reads_imu() {
             return bad(
                 "env.imu_noise",
