@@ -43,9 +43,10 @@ pub const ESTIMATE_DIM: usize = 12;
 /// Most gate corners considered per frame (16 gates, in track order; the builtin tracks have 7).
 const MAX_CANDIDATES: usize = 64;
 
-/// The filter's noise model. The start matches the env's reset (at rest, level, facing the
-/// track's start yaw, somewhere in the start cube); the process noise covers what the nominal model
-/// misses (the thrust the motors really deliver, the rate loop, actuation noise).
+/// The filter's noise model, and whether it fills the student's corner frame (`fill_missing`).
+/// The start matches the env's reset (at rest, level, facing the track's start yaw, somewhere in
+/// the start cube); the process noise covers what the nominal model misses (the thrust the motors
+/// really deliver, the rate loop, actuation noise, with `position` sudden displacements).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FilterTuning {
