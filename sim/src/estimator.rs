@@ -374,7 +374,7 @@ impl Estimator {
                 continue;
             }
             let Some((pixel, _)) = self.project(camera, &cand.point) else { continue };
-            let depth = (self.r.tr_mul(&(cand.point - self.p))).norm();
+            let depth = (cand.point - self.p).norm();
             pairs[n] = ((pixel.x / w) as f32, (pixel.y / h) as f32, depth);
             n += 1;
         }
