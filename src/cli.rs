@@ -142,6 +142,10 @@ pub struct EvalArgs {
     /// needs it)
     #[arg(long)]
     pub filter_fill: bool,
+    /// the `--obs corners-ekf` filter predicts the body rates with the vehicle model instead of
+    /// reading the gyro (`filter.rates = "model"` of a pipeline config)
+    #[arg(long)]
+    pub filter_no_gyro: bool,
     /// also write the report as JSON here (with `--seeds`, the pooled report)
     #[arg(long)]
     pub json: Option<PathBuf>,

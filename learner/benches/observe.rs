@@ -6,7 +6,7 @@
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use learner::{ActorInput, ObsMode, Observer, StudentObs};
-use sim::{EnvConfig, ImuNoise, VecEnv};
+use sim::{EnvConfig, FilterTuning, ImuNoise, RateSource, VecEnv};
 
 const ENVS: usize = 256;
 
@@ -24,13 +24,16 @@ fn bench_observe(c: &mut Criterion) {
     g.throughput(Throughput::Elements(ENVS as u64));
     let mut venv = VecEnv::new(&env, ENVS, 3).unwrap();
     g.bench_function("sim_only_e256", |b| b.iter(|| venv.step(&actions)));
-    for (name, mode) in [
-        ("corners", ObsMode::Corners),
-        ("corners_delta", ObsMode::CornersDelta),
-        ("corners_ekf", ObsMode::CornersEkf),
+    let gyro = FilterTuning::default();
+    let no_gyro = FilterTuning { rates: RateSource::Model, ..gyro };
+    for (name, mode, filter) in [
+        ("corners", ObsMode::Corners, gyro),
+        ("corners_delta", ObsMode::CornersDelta, gyro),
+        ("corners_ekf", ObsMode::CornersEkf, gyro),
+        ("corners_ekf_no_gyro", ObsMode::CornersEkf, no_gyro),
     ] {
         let mut venv = VecEnv::new(&env, ENVS, 3).unwrap();
-        let input = ActorInput::Student(StudentObs::new(mode, None).unwrap());
+        let input = ActorInput::Student(StudentObs::new(mode, None).unwrap().with_filter(filter));
         let mut o = Observer::new(&input, &venv).unwrap();
         o.begin(&venv).unwrap();
         g.bench_function(format!("{name}_e256"), |b| {

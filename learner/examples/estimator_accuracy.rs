@@ -14,9 +14,10 @@
 //! ```
 
 use sim::observation::teacher_layout as at;
+use sim::{ActionNoise, AeroCoeffs, AeroModel, RandomizationConfig};
 use sim::{
-    Disturbances, EnvConfig, EpisodeStats, Estimator, FilterTuning, ImuNoise, TEACHER_OBS_DIM, VecEnv,
-    teacher_observation,
+    Disturbances, EnvConfig, EpisodeStats, Estimator, FilterTuning, ImuNoise, RateSource, TEACHER_OBS_DIM,
+    VecEnv, teacher_observation,
 };
 
 mod teacher_probe;
@@ -27,7 +28,7 @@ const LOST: f64 = 1.0;
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let teacher_probe::ProbeArgs { teacher, track_name: name, track, steps } = teacher_probe::parse()?;
     let n = 32;
-    let (tuning, clean, disturbances) = tuning_args()?;
+    let (tuning, clean, mismatch, disturbances) = tuning_args()?;
     let gyros = [
         ("exact gyro", ImuNoise::default()),
         (
@@ -48,6 +49,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             if clean {
                 (env.camera.noise_px, env.camera.dropout) = (0.0, 0.0);
             }
+            if mismatch.realistic {
+                env.aero = AeroModel::Realistic(AeroCoeffs::default());
+            }
+            if mismatch.randomized {
+                env.randomization =
+                    RandomizationConfig { enabled: true, gate_scale: 0.0, ..Default::default() };
+            }
+            env.action_noise = ActionNoise { std: mismatch.action_noise, tau: 0.1 };
             let mut venv = VecEnv::with_track(&env, track.clone(), n, 1)?;
             let mut filters: Vec<_> = (0..n).map(|_| Estimator::new(venv.shared(), tuning)).collect();
             let mut act = vec![0.0f32; n * 4];
@@ -146,16 +155,45 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
+/// What the flown vehicle has that the filter's nominal model lacks.
+#[derive(Default)]
+struct Mismatch {
+    realistic: bool,
+    randomized: bool,
+    action_noise: f64,
+}
+
+impl Mismatch {
+    fn push(&mut self, kind: &str) {
+        match kind {
+            "realistic" => self.realistic = true,
+            _ => self.randomized = true,
+        }
+    }
+}
+
 /// `key=value` arguments after the probe's three set [`FilterTuning`] fields or, for
 /// `blackout_prob`, `jump_prob` and `jump_size`, the env's evaluation disturbances (paper
-/// Table 3); `clean` switches the camera's noise and dropout off.
-fn tuning_args() -> Result<(FilterTuning, bool, Disturbances), Box<dyn std::error::Error>> {
+/// Table 3); `clean` switches the camera's noise and dropout off, `no_gyro` predicts the rates
+/// with the vehicle model instead of reading the gyro ([`RateSource::Model`]); `realistic`,
+/// `randomized` (mass, thrust map and drag) and `action_noise=STD` fly a vehicle the filter's
+/// nominal model does not know.
+fn tuning_args() -> Result<(FilterTuning, bool, Mismatch, Disturbances), Box<dyn std::error::Error>> {
     let mut t = FilterTuning::default();
     let mut d = Disturbances::default();
     let mut clean = false;
+    let mut m = Mismatch::default();
     for arg in std::env::args().skip(4) {
         if arg == "clean" {
             clean = true;
+            continue;
+        }
+        if arg == "no_gyro" {
+            t.rates = RateSource::Model;
+            continue;
+        }
+        if let Some(kind) = ["realistic", "randomized"].into_iter().find(|k| *k == arg) {
+            m.push(kind);
             continue;
         }
         let (key, value) = arg.split_once('=').ok_or(format!("{arg}: want key=value or clean"))?;
@@ -167,13 +205,15 @@ fn tuning_args() -> Result<(FilterTuning, bool, Disturbances), Box<dyn std::erro
             "position" => t.position = value,
             "gyro" => t.gyro = value,
             "bias_walk" => t.bias_walk = value,
+            "rate_noise" => t.rate_noise = value,
             "gate_chi2" => t.gate_chi2 = value,
             "ambiguity" => t.ambiguity = value,
             "blackout_prob" => d.blackout_prob = value,
             "jump_prob" => d.jump_prob = value,
             "jump_size" => d.jump_size = value,
+            "action_noise" => m.action_noise = value,
             _ => return Err(format!("{key}: not a FilterTuning or Disturbances field").into()),
         }
     }
-    Ok((t, clean, d))
+    Ok((t, clean, m, d))
 }

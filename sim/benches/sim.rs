@@ -10,8 +10,8 @@ use sim::batch::{LANES, LaneCommand, LaneState, LaneVehicle};
 use sim::controller::motor_command;
 use sim::dynamics::rk4_step;
 use sim::{
-    AeroModel, Command, Env, EnvConfig, EnvShared, Estimator, FilterTuning, QuadState, Rng, Track, VecEnv,
-    Vehicle, VehicleParams,
+    AeroModel, Command, Env, EnvConfig, EnvShared, Estimator, FilterTuning, QuadState, RateSource, Rng,
+    Track, VecEnv, Vehicle, VehicleParams,
 };
 
 const ENVS: usize = 256;
@@ -120,6 +120,17 @@ fn estimator_steps(c: &mut Criterion) {
         b.iter(|| {
             filter.reset(&shared);
             filter.predict(&shared.vehicle, &hover, &Vector3::zeros(), shared.dt);
+            black_box(filter.update(&shared.camera, &shared.track.gates, black_box(&frame)))
+        })
+    });
+    // without a gyro: the nominal vehicle predicts the rates (and, by finite differences, their
+    // sensitivity), so the prediction is four control steps of the model
+    let no_gyro = FilterTuning { rates: RateSource::Model, ..FilterTuning::default() };
+    let mut filter = Estimator::new(&shared, no_gyro);
+    group.bench_function("predict_model_and_update", |b| {
+        b.iter(|| {
+            filter.reset(&shared);
+            filter.predict_model(&shared.vehicle, &hover, shared.dt, shared.substeps);
             black_box(filter.update(&shared.camera, &shared.track.gates, black_box(&frame)))
         })
     });

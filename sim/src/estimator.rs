@@ -14,19 +14,25 @@
 //!
 //! State: position p and velocity v in the world frame, attitude R_WB, gyro bias b. The covariance
 //! is over the 12-d error [δp, δv, δθ, δb] with R = R̂·Exp(δθ) (an error in the body frame).
+//!
+//! Without a gyro (`FilterTuning::rates = RateSource::Model`) the fourth block is the body rates
+//! themselves: they are predicted by running the nominal vehicle (rate loop, motors, rigid body)
+//! under the commanded action, and only the corners correct them. The filter then reads nothing
+//! but the camera and the commands the policy itself sent.
 
-use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, Vector2, Vector3, Vector4};
+use nalgebra::{Matrix2, Matrix3, Rotation3, SMatrix, UnitQuaternion, Vector2, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
 
+use crate::aero::AeroModel;
 use crate::camera::{MIN_DEPTH, MISSING};
-use crate::controller::{Command, motor_command};
+use crate::controller::{self, Command, motor_command};
 use crate::dynamics::QuadState;
 use crate::observation::teacher_layout as at;
 use crate::track::Gate;
 use crate::vehicle::{GRAVITY, Vehicle};
 use crate::{Camera, EnvShared};
 
-/// Error-state dimension: δp, δv, δθ, δb.
+/// Error-state dimension: δp, δv, δθ, δb (δω without a gyro).
 const N: usize = 12;
 type Cov = SMatrix<f64, N, N>;
 type Jacobian = SMatrix<f64, 2, N>;
@@ -34,7 +40,27 @@ type Jacobian = SMatrix<f64, 2, N>;
 const P: usize = 0;
 const V: usize = 3;
 const THETA: usize = 6;
+/// The gyro bias, or the body rates themselves with [`RateSource::Model`].
 const BIAS: usize = 9;
+
+/// RK4 sub-steps of the finite differences that linearise the model's rate prediction
+/// ([`RateSource::Model`]; the mean itself uses the simulator's count): the motor lag (33 ms)
+/// and the rate loop (≈ 50 ms) are resolved at 5.6 ms.
+const JACOBIAN_SUBSTEPS: usize = 3;
+
+/// Step of the finite differences that linearise the model's rate prediction, rad/s.
+const RATE_EPS: f64 = 1e-4;
+
+/// Where the filter's body rates come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RateSource {
+    /// The gyro, less an estimated bias.
+    #[default]
+    Gyro,
+    /// No IMU: the nominal vehicle flown under the commanded action, corrected by the corners.
+    Model,
+}
 
 /// Floats [`Estimator::write`] produces: the attitude's first two columns, the velocity and the
 /// bias-corrected body rates (the privileged observation's `ROTATION..BODY_RATES` layout).
@@ -64,6 +90,11 @@ pub struct FilterTuning {
     pub gyro: f64,
     /// Random walk of the gyro bias, rad/s per √s.
     pub bias_walk: f64,
+    /// Where the body rates come from: the gyro, or the vehicle model alone.
+    pub rates: RateSource,
+    /// With [`RateSource::Model`]: unmodelled change of the body rates, rad/s per control step
+    /// (white; covers the real thrusts, actuation noise and aerodynamics the model lacks).
+    pub rate_noise: f64,
     /// Squared Mahalanobis distance within which a detection may match a predicted corner (χ²,
     /// 2 dof: 13.8 is the 99.9 % quantile).
     pub gate_chi2: f64,
@@ -88,6 +119,7 @@ impl FilterTuning {
             ("position", t.position),
             ("gyro", t.gyro),
             ("bias_walk", t.bias_walk),
+            ("rate_noise", t.rate_noise),
             ("gate_chi2", t.gate_chi2),
             ("ambiguity", t.ambiguity),
         ]
@@ -106,6 +138,8 @@ impl Default for FilterTuning {
             position: 0.0,
             gyro: 0.06,
             bias_walk: 0.002,
+            rates: RateSource::Gyro,
+            rate_noise: 0.01,
             gate_chi2: 13.8,
             ambiguity: 4.0,
             fill_missing: false,
@@ -120,6 +154,7 @@ pub struct Estimator {
     p: Vector3<f64>,
     v: Vector3<f64>,
     r: Matrix3<f64>,
+    /// The gyro bias, or with [`RateSource::Model`] the body rates.
     bias: Vector3<f64>,
     cov: Cov,
     /// Rotor speeds the filter's copy of the low-level controller and motor lag predicts, rad/s:
@@ -214,20 +249,31 @@ impl Estimator {
     pub fn advance(&mut self, shared: &EnvShared, fresh: bool, sensed: &[f32], frame: &[f32]) -> usize {
         let rates = &sensed[at::BODY_RATES];
         let gyro = Vector3::new(rates[0] as f64, rates[1] as f64, rates[2] as f64);
+        let model = self.tuning.rates == RateSource::Model;
         if fresh {
             self.reset(shared);
-            self.observe_gyro(&gyro);
+            if !model {
+                self.observe_gyro(&gyro);
+            }
         } else {
             let mut action = [0.0f32; 4];
             action.copy_from_slice(&sensed[at::LAST_ACTION]);
-            self.predict(&shared.vehicle, &action, &gyro, shared.dt);
+            if model {
+                self.predict_model(&shared.vehicle, &action, shared.dt, shared.substeps);
+            } else {
+                self.predict(&shared.vehicle, &action, &gyro, shared.dt);
+            }
         }
         self.update(&shared.camera, &shared.track.gates, frame)
     }
 
-    /// The last gyro reading less the bias estimate, rad/s (body frame).
+    /// The body-rate estimate, rad/s (body frame): the last gyro reading less the bias estimate,
+    /// or the model's rates.
     pub fn rates(&self) -> Vector3<f64> {
-        self.gyro.unwrap_or_default() - self.bias
+        match self.tuning.rates {
+            RateSource::Gyro => self.gyro.unwrap_or_default() - self.bias,
+            RateSource::Model => self.bias,
+        }
     }
 
     /// Takes a gyro reading without a step (at an episode's first frame).
@@ -277,6 +323,65 @@ impl Estimator {
             self.cov[(V + k, V + k)] += qv;
             self.cov[(THETA + k, THETA + k)] += qt;
             self.cov[(BIAS + k, BIAS + k)] += qb;
+        }
+    }
+
+    /// One control step of `dt` s under `action` without a gyro ([`RateSource::Model`]): the
+    /// nominal vehicle, from the estimate, flown through its rate loop and motors in `substeps`
+    /// RK4 steps; the rates' sensitivity to their own error by finite differences.
+    pub fn predict_model(&mut self, vehicle: &Vehicle, action: &[f32; 4], dt: f64, substeps: usize) {
+        let params = &vehicle.params;
+        let cmd = Command::from_action(vehicle, action);
+        let start = QuadState {
+            position: self.p,
+            attitude: *UnitQuaternion::from_matrix(&self.r).quaternion(),
+            velocity: self.v,
+            body_rates: self.bias,
+            motor_speeds: self.motors,
+        };
+        let fly = |s: &QuadState, n| controller::step(vehicle, &AeroModel::Nominal, s, &cmd, dt, n);
+        let end = fly(&start, substeps);
+        let coarse = fly(&start, JACOBIAN_SUBSTEPS);
+        let mut rate_jac = Matrix3::zeros();
+        for k in 0..3 {
+            let mut nudged = start;
+            nudged.body_rates[k] += RATE_EPS;
+            rate_jac.set_column(
+                k,
+                &((fly(&nudged, JACOBIAN_SUBSTEPS).body_rates - coarse.body_rates) / RATE_EPS),
+            );
+        }
+
+        let rate = 0.5 * (start.body_rates + end.body_rates);
+        let mean_thrust =
+            params.thrust_map * 0.5 * (start.motor_speeds.norm_squared() + end.motor_speeds.norm_squared())
+                / params.mass;
+        let half = self.r * Rotation3::new(rate * (0.5 * dt)).matrix();
+        let drag = Matrix3::from_diagonal(&Vector3::from(params.drag)) / params.mass;
+        let force = Vector3::new(0.0, 0.0, mean_thrust) - drag * half.tr_mul(&self.v);
+
+        self.p = end.position;
+        self.v = end.velocity;
+        self.r = end.rotation();
+        self.bias = end.body_rates;
+        self.motors = end.motor_speeds;
+
+        let mut f = Cov::identity();
+        f.fixed_view_mut::<3, 3>(P, V).copy_from(&(Matrix3::identity() * dt));
+        f.fixed_view_mut::<3, 3>(V, V)
+            .copy_from(&(Matrix3::identity() - half * drag * half.transpose() * dt));
+        f.fixed_view_mut::<3, 3>(V, THETA).copy_from(&(-half * force.cross_matrix() * dt));
+        f.fixed_view_mut::<3, 3>(THETA, THETA).copy_from(&(Matrix3::identity() - rate.cross_matrix() * dt));
+        // the attitude turns at the mean of the step's start and end rates
+        f.fixed_view_mut::<3, 3>(THETA, BIAS).copy_from(&((Matrix3::identity() + rate_jac) * (0.5 * dt)));
+        f.fixed_view_mut::<3, 3>(BIAS, BIAS).copy_from(&rate_jac);
+        self.cov = f * self.cov * f.transpose();
+        let t = &self.tuning;
+        let (qp, qv, qw) = (t.position * t.position, (t.accel * dt).powi(2), t.rate_noise * t.rate_noise);
+        for k in 0..3 {
+            self.cov[(P + k, P + k)] += qp;
+            self.cov[(V + k, V + k)] += qv;
+            self.cov[(BIAS + k, BIAS + k)] += qw;
         }
     }
 
@@ -393,7 +498,7 @@ impl Estimator {
     }
 
     /// The estimate in the privileged observation's layout (see [`ESTIMATE_DIM`]), with the rates
-    /// of the last gyro reading less the bias estimate.
+    /// of [`Self::rates`].
     pub fn write(&self, out: &mut [f32]) {
         assert_eq!(out.len(), ESTIMATE_DIM, "estimate buffer length");
         let cols = [self.r.column(0).into_owned(), self.r.column(1).into_owned(), self.v, self.rates()];
@@ -500,7 +605,14 @@ mod tests {
             let r = env.step(shared, &action);
             assert!(!r.terminated, "the pilot crashed at step {step}");
             env.write_corner_frame(&mut frame);
-            filter.predict(&shared.vehicle, &action, &env.state().body_rates, shared.dt);
+            match filter.tuning.rates {
+                RateSource::Gyro => {
+                    filter.predict(&shared.vehicle, &action, &env.state().body_rates, shared.dt)
+                }
+                RateSource::Model => {
+                    filter.predict_model(&shared.vehicle, &action, shared.dt, shared.substeps)
+                }
+            }
             filter.update(&shared.camera, &shared.track.gates, &frame);
             if step >= 30 {
                 let s = env.state();
@@ -565,6 +677,41 @@ mod tests {
         );
         assert!(median(&vel) < 0.15 && max(&vel) < 0.6, "velocity median {} max {}", median(&vel), max(&vel));
         assert!(median(&pos) < 0.1 && max(&pos) < 0.5, "position median {} max {}", median(&pos), max(&pos));
+    }
+
+    /// Without a gyro the nominal model predicts the rates and the corners correct them: on the
+    /// nominal vehicle the estimate stays as close as the gyro's along a lap, and its rates
+    /// follow the true ones.
+    #[test]
+    fn without_a_gyro_the_vehicle_model_tracks_the_scripted_pilot_through_a_lap() {
+        let shared = splits(true);
+        let mut f =
+            Estimator::new(&shared, FilterTuning { rates: RateSource::Model, ..FilterTuning::default() });
+        let [att, vel, pos] = fly(&shared, &mut f, 900);
+        assert!(
+            median(&att) < 0.5 && max(&att) < 3.0,
+            "attitude ° median {} max {}",
+            median(&att),
+            max(&att)
+        );
+        assert!(median(&vel) < 0.15 && max(&vel) < 0.6, "velocity median {} max {}", median(&vel), max(&vel));
+        assert!(median(&pos) < 0.1 && max(&pos) < 0.5, "position median {} max {}", median(&pos), max(&pos));
+        let mut env = Env::new(&shared, 0, 4);
+        let mut f =
+            Estimator::new(&shared, FilterTuning { rates: RateSource::Model, ..FilterTuning::default() });
+        let (pilot, mut frame) = (ScriptedPilot::default(), vec![0.0f32; shared.cfg.corner_dim()]);
+        let mut worst: f64 = 0.0;
+        for step in 0..300 {
+            let action = pilot.act(&env);
+            env.step(&shared, &action);
+            env.write_corner_frame(&mut frame);
+            f.predict_model(&shared.vehicle, &action, shared.dt, shared.substeps);
+            f.update(&shared.camera, &shared.track.gates, &frame);
+            if step >= 30 {
+                worst = worst.max((f.rates() - env.state().body_rates).norm());
+            }
+        }
+        assert!(worst < 0.2, "body-rate error up to {worst} rad/s");
     }
 
     /// Started 0.4 m off the truth (the start cube's reach), the corners pull the estimate in.
@@ -676,6 +823,18 @@ mod tests {
         assert!(frame[0] != MISSING, "the gate is in view");
         assert_eq!(f.update(&shared.camera, &[gate, gate], &frame), 0, "ambiguous");
         assert!(f.update(&shared.camera, &[gate], &frame) >= 3, "unambiguous alone");
+    }
+
+    #[test]
+    fn without_a_gyro_the_written_rates_are_the_models() {
+        let shared = splits(false);
+        let mut f =
+            Estimator::new(&shared, FilterTuning { rates: RateSource::Model, ..FilterTuning::default() });
+        f.observe_gyro(&Vector3::new(9.0, 9.0, 9.0));
+        f.bias = Vector3::new(0.1, 0.2, 0.3);
+        let mut out = [0.0f32; ESTIMATE_DIM];
+        f.write(&mut out);
+        assert_eq!(&out[9..], &[0.1, 0.2, 0.3], "the gyro reading is ignored");
     }
 
     #[test]

@@ -35,7 +35,7 @@ pub use camera::{Camera, CameraConfig, CornerOrder};
 pub use controller::Command;
 pub use dynamics::QuadState;
 pub use env::{CrashCause, Disturbances, Env, EnvConfig, EnvShared, EpisodeStats, Outcome, StepResult};
-pub use estimator::{Estimator, FilterTuning};
+pub use estimator::{Estimator, FilterTuning, RateSource};
 pub use eval::{
     BatchPolicy, EvalConfig, EvalReport, Flight, GateRecord, crash_cause_columns, eval_env_config, evaluate,
     evaluate_recorded, gate_records, gate_records_of_laps,

@@ -8,7 +8,7 @@ use learner::pipeline::ObsMode;
 use learner::{ActorInput, PixelCamera, StudentObs, evaluate_policy};
 use policy::burn::tensor::Device;
 use policy::{NetConfig, Policy};
-use sim::{Disturbances, EnvConfig, EvalConfig, EvalReport, FilterTuning, ScriptedPilot, VecEnv};
+use sim::{Disturbances, EnvConfig, EvalConfig, EvalReport, FilterTuning, RateSource, ScriptedPilot, VecEnv};
 
 use crate::cli::{EvalArgs, PilotKind};
 use crate::commands::pipeline::ObsArg;
@@ -120,7 +120,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
                 policy = policy.with_deterministic(mode.into());
             }
             println!("action    deterministic = {:?}", policy.config().deterministic);
-            let mut filter = FilterTuning { fill_missing: a.filter_fill, ..FilterTuning::default() };
+            let rates = if a.filter_no_gyro { RateSource::Model } else { RateSource::Gyro };
+            let mut filter = FilterTuning { fill_missing: a.filter_fill, rates, ..FilterTuning::default() };
             if let Some(q) = a.filter_position {
                 filter.position = q;
             }

@@ -448,6 +448,14 @@ mod tests {
         let parsed: PipelineConfig = toml::from_str("[filter]\nposition = 0.03\n").unwrap();
         assert_eq!(parsed.filter, FilterTuning { position: 0.03, ..FilterTuning::default() });
         assert!(toml::from_str::<PipelineConfig>("[filter]\nposition_noise = 0.03\n").is_err());
+        let parsed: PipelineConfig =
+            toml::from_str("[filter]\nrates = \"model\"\nrate_noise = 0.02\n").unwrap();
+        let no_gyro =
+            FilterTuning { rates: sim::RateSource::Model, rate_noise: 0.02, ..FilterTuning::default() };
+        assert_eq!(parsed.filter, no_gyro);
+        assert!(toml::from_str::<PipelineConfig>("[filter]\nrates = \"imu\"\n").is_err());
+        c.filter = FilterTuning { rate_noise: f64::NAN, ..FilterTuning::default() };
+        assert!(matches!(c.validate(), Err(LearnerError::Config { key: "filter", .. })));
         // α from training episodes needs windows that full-length episodes can end in.
         let mut c = PipelineConfig::preset("paper", Method::Ours, "splits").unwrap();
         c.rl.adaptive.alpha_source = crate::finetune::AlphaSource::Rollout;
