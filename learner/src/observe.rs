@@ -1032,6 +1032,40 @@ mod tests {
         assert!(ObsMode::CornersEkf.reads_imu(), "a config may give it gyro noise");
     }
 
+    /// Without a gyro (`rates = "model"`) the filter's estimate stays near the truth and the gyro's
+    /// noise does not reach the frame at all.
+    #[test]
+    fn a_gyro_free_filter_never_reads_the_gyro() {
+        let clean = EnvConfig { student_obs: true, history: 2, ..EnvConfig::default() };
+        let noisy = EnvConfig {
+            imu_noise: sim::ImuNoise { gyro: 0.5, gyro_bias: 0.2, ..Default::default() },
+            ..clean.clone()
+        };
+        let f = clean.corner_dim() + ESTIMATE_DIM;
+        let run = |env: &EnvConfig| {
+            let tuning = FilterTuning { rates: sim::RateSource::Model, ..FilterTuning::default() };
+            let obs = StudentObs::new(ObsMode::CornersEkf, None).unwrap().with_filter(tuning);
+            let mut venv = VecEnv::new(env, 2, 3).unwrap();
+            let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+            o.begin(&venv).unwrap();
+            for _ in 0..20 {
+                venv.step(&[0.1, 0.05, 0.0, 0.1, 0.1, 0.0, 0.05, -0.1]);
+                o.advance(&venv).unwrap();
+            }
+            (o.frames(&venv).to_vec(), venv.teacher_obs().to_vec())
+        };
+        let ((frames, state), (noisy_frames, _)) = (run(&clean), run(&noisy));
+        assert_eq!(frames, noisy_frames, "the gyro's noise reached the frame");
+        for i in 0..2 {
+            let (frame, s) =
+                (&frames[i * f..(i + 1) * f], &state[i * TEACHER_OBS_DIM..(i + 1) * TEACHER_OBS_DIM]);
+            let truth = &s[teacher_layout::ROTATION.start..teacher_layout::BODY_RATES.end];
+            for (k, (e, t)) in frame[32..].iter().zip(truth).enumerate() {
+                assert!((e - t).abs() < 0.05, "env {i} float {k}: estimate {e} vs truth {t}");
+            }
+        }
+    }
+
     /// With `fill_missing`, a corners + filter frame of a blacked-out camera carries the corners
     /// the filter predicts; without it, the blank frame the env produced.
     #[test]
