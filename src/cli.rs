@@ -78,9 +78,10 @@ pub enum SimMode {
 /// Options shared by every command that builds environments.
 #[derive(Args, Debug, Clone)]
 pub struct EnvArgs {
-    /// builtin track (splits, figure8, kidney) or a path to a track TOML file
-    #[arg(long, default_value = "splits")]
-    pub track: String,
+    /// builtin track (splits, figure8, kidney) or a path to a track TOML file [default: splits;
+    /// with `eval --run`, the run's]
+    #[arg(long)]
+    pub track: Option<String>,
     /// environment config TOML (sim::EnvConfig); flags below override it
     #[arg(long)]
     pub env_config: Option<PathBuf>,
@@ -99,6 +100,12 @@ pub struct EvalArgs {
     /// the privileged state, or a student over its H frames of `--obs`
     #[arg(long)]
     pub policy: Option<PathBuf>,
+    /// a `bootfly pipeline` run directory: fly its student (`student.bin` unless `--policy`) with
+    /// the observation, filter and environment of its `config.toml` (`--track`, `--mode` and
+    /// `--vehicle` still apply; a run on a track file needs `--track` with that file) and, for
+    /// pixels, its encoder — instead of retyping them as flags
+    #[arg(long, conflicts_with_all = ["pilot", "obs", "env_config", "filter_position", "filter_fill", "filter_no_gyro"])]
+    pub run: Option<PathBuf>,
     /// what a student policy sees (H comes from the policy)
     #[arg(long, value_enum, default_value = "corners")]
     pub obs: crate::commands::pipeline::ObsArg,

@@ -186,3 +186,52 @@ fn a_corners_ekf_pipeline_trains_and_its_student_evaluates_with_the_gyro_noise()
     assert!(ev.status.success(), "{ev_out}\n{}", String::from_utf8_lossy(&ev.stderr));
     assert!(ev_out.lines().any(|l| l.starts_with("SR")), "{ev_out}");
 }
+
+/// `bootfly eval --run DIR` flies a run's student with the run's own observation and filter: a
+/// gyro-free, frame-filling filter student scores the same as with those settings typed as flags.
+#[test]
+fn eval_run_flies_the_student_with_the_runs_filter() {
+    let dir = temp_dir("cli-pipe-eval-run");
+    let mut c = tiny_pipeline_config();
+    c.set_obs(learner::pipeline::ObsMode::CornersEkf);
+    c.filter = sim::FilterTuning {
+        rates: sim::RateSource::Model,
+        fill_missing: true,
+        position: 0.03,
+        ..sim::FilterTuning::default()
+    };
+    let p = dir.join("no-gyro.toml");
+    std::fs::write(&p, toml::to_string_pretty(&c).unwrap()).unwrap();
+    let out_dir = dir.join("run");
+    let o = out_dir.to_str().unwrap();
+    let out =
+        bootfly(&["pipeline", "--config", p.to_str().unwrap(), "--method", "dagger", "--out", o, "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let protocol = ["--trials", "2", "--max-steps", "60", "--blackout", "0.3"];
+    let report = |args: &[&str]| {
+        let ev = bootfly(&[&["eval"], args, &protocol[..]].concat());
+        let text = String::from_utf8_lossy(&ev.stdout).into_owned();
+        assert!(ev.status.success(), "{text}\n{}", String::from_utf8_lossy(&ev.stderr));
+        // the metric table, without the wall time
+        text.lines().filter(|l| l.starts_with("SR") || l.starts_with("return")).collect::<Vec<_>>().join("\n")
+    };
+    let student = out_dir.join("student.bin");
+    let typed = report(&[
+        "--policy",
+        student.to_str().unwrap(),
+        "--obs",
+        "corners-ekf",
+        "--filter-no-gyro",
+        "--filter-fill",
+        "--filter-position",
+        "0.03",
+    ]);
+    assert!(typed.contains("return"), "{typed}");
+    assert_eq!(report(&["--run", o]), typed);
+    // and the settings matter: with the default filter the same student flies otherwise
+    let default_filter = report(&["--policy", student.to_str().unwrap(), "--obs", "corners-ekf"]);
+    assert_ne!(default_filter, typed);
+    // the run fixes what the student sees: --obs beside it is refused
+    let both = bootfly(&["eval", "--run", o, "--obs", "corners"]);
+    assert!(!both.status.success());
+}

@@ -40,10 +40,20 @@ pub fn resolve_track(name_or_path: &str) -> Result<Track, ConfigError> {
 }
 
 pub fn resolve_env(args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {
-    let mut cfg = match &args.env_config {
+    let cfg = match &args.env_config {
         Some(p) => parse_toml::<EnvConfig>(&read(p, "env_config")?, "env")?,
         None => EnvConfig::default(),
     };
+    with_env_flags(cfg, args, "splits")
+}
+
+/// `cfg` with `args`' `--vehicle` and `--mode` applied, on `--track`, or else on `default_track`
+/// (a name or a path).
+pub fn with_env_flags(
+    mut cfg: EnvConfig,
+    args: &EnvArgs,
+    default_track: &str,
+) -> Result<(EnvConfig, Track), ConfigError> {
     if let Some(p) = &args.vehicle {
         let text = read(p, "vehicle")?;
         cfg.vehicle = parse_toml::<VehicleParams>(&text, "vehicle")?;
@@ -53,7 +63,7 @@ pub fn resolve_env(args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {
         Some(SimMode::Realistic) => cfg.aero = AeroModel::Realistic(AeroCoeffs::default()),
         None => {}
     }
-    let track = resolve_track(&args.track)?;
+    let track = resolve_track(args.track.as_deref().unwrap_or(default_track))?;
     cfg.track = track.name.clone();
     cfg.validate()?;
     Ok((cfg, track))

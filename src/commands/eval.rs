@@ -1,6 +1,6 @@
 //! `bootfly eval`: the paper's evaluation protocol on the scripted pilot or a trained policy.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::ValueEnum;
@@ -8,13 +8,16 @@ use learner::pipeline::ObsMode;
 use learner::{ActorInput, PixelCamera, StudentObs, evaluate_policy};
 use policy::burn::tensor::Device;
 use policy::{NetConfig, Policy};
-use sim::{Disturbances, EnvConfig, EvalConfig, EvalReport, FilterTuning, RateSource, ScriptedPilot, VecEnv};
+use sim::{
+    Disturbances, EnvConfig, EvalConfig, EvalReport, FilterTuning, RateSource, ScriptedPilot, Track, VecEnv,
+};
 
 use crate::cli::{EvalArgs, PilotKind};
 use crate::commands::pipeline::ObsArg;
 use crate::config_error::ConfigError;
 
-use super::env_setup::resolve_env;
+use super::env_setup::{config_error, read, resolve_env, with_env_flags};
+use super::pipeline::parse_pipeline;
 
 /// What `policy` is fed: the state for an MLP (a teacher); for a TCN student the H frames of
 /// `mode`, with the env's H set to the policy's.
@@ -93,8 +96,50 @@ fn refuse_imu_noise() -> ConfigError {
 /// Flies one protocol run (the pilot or policy is already loaded).
 type Flyer = dyn FnMut(&EvalConfig) -> anyhow::Result<EvalReport>;
 
+/// How a student is flown: its file, what it sees, its filter and its encoder.
+struct StudentSetup {
+    policy: Option<PathBuf>,
+    obs: ObsMode,
+    filter: FilterTuning,
+    encoder: Option<PathBuf>,
+}
+
+/// The environment and student setup of a pipeline run directory (`eval --run`): its
+/// `config.toml`'s env, obs and filter, its `student.bin` (or `--policy`) and its encoder.
+fn run_setup(dir: &Path, a: &EvalArgs) -> anyhow::Result<(EnvConfig, Track, StudentSetup)> {
+    let cfg = parse_pipeline(&read(&dir.join("config.toml"), "eval.run")?)?;
+    cfg.validate().map_err(config_error)?;
+    let (env, track) = with_env_flags(cfg.env.clone(), &a.env, &cfg.env.track)?;
+    let encoder = a
+        .encoder
+        .clone()
+        .or_else(|| cfg.pixels.encoder.clone())
+        .or_else(|| cfg.obs.uses_pixels().then(|| dir.join("encoder").join("encoder.bin")));
+    let policy = Some(a.policy.clone().unwrap_or_else(|| dir.join("student.bin")));
+    Ok((env, track, StudentSetup { policy, obs: cfg.obs, filter: cfg.filter, encoder }))
+}
+
+/// The student setup of the flags (`--policy`, `--obs`, `--filter-*`, `--encoder`).
+fn flag_setup(a: &EvalArgs) -> Result<StudentSetup, ConfigError> {
+    let rates = if a.filter_no_gyro { RateSource::Model } else { RateSource::Gyro };
+    let mut filter = FilterTuning { fill_missing: a.filter_fill, rates, ..FilterTuning::default() };
+    if let Some(q) = a.filter_position {
+        filter.position = q;
+    }
+    if filter.invalid_field().is_some() {
+        return Err(ConfigError::new("eval.filter_position", "must be finite and ≥ 0"));
+    }
+    Ok(StudentSetup { policy: a.policy.clone(), obs: a.obs.into(), filter, encoder: a.encoder.clone() })
+}
+
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
-    let (mut env_cfg, track) = resolve_env(&a.env)?;
+    let (mut env_cfg, track, student) = match &a.run {
+        Some(dir) => run_setup(dir, &a)?,
+        None => {
+            let (env, track) = resolve_env(&a.env)?;
+            (env, track, flag_setup(&a)?)
+        }
+    };
     let seeds = if a.seeds.is_empty() { vec![a.seed] } else { a.seeds.clone() };
     let eval_for = |seed: u64| EvalConfig {
         trials: a.trials,
@@ -111,7 +156,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     sim::eval_env_config(&env_cfg, &eval).validate().map_err(ConfigError::from)?;
     let start = std::time::Instant::now();
     // Each seed is its own protocol run; several are pooled into one report of all their trials.
-    let mut fly: Box<Flyer> = match (&a.policy, a.pilot) {
+    let mut fly: Box<Flyer> = match (&student.policy, a.pilot) {
         (Some(p), _) => {
             let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
             let mut policy = Policy::from_bytes(&bytes, &Device::flex())
@@ -120,15 +165,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
                 policy = policy.with_deterministic(mode.into());
             }
             println!("action    deterministic = {:?}", policy.config().deterministic);
-            let rates = if a.filter_no_gyro { RateSource::Model } else { RateSource::Gyro };
-            let mut filter = FilterTuning { fill_missing: a.filter_fill, rates, ..FilterTuning::default() };
-            if let Some(q) = a.filter_position {
-                filter.position = q;
-            }
-            if filter.invalid_field().is_some() {
-                return Err(ConfigError::new("eval.filter_position", "must be finite and ≥ 0").into());
-            }
-            let input = policy_input(&policy, a.obs.into(), a.encoder.as_deref(), filter, &mut env_cfg)?;
+            let (obs, encoder) = (student.obs, student.encoder.as_deref());
+            let input = policy_input(&policy, obs, encoder, student.filter, &mut env_cfg)?;
             let reads_imu = matches!(&input, ActorInput::Student(s) if s.mode().reads_imu());
             if env_cfg.imu_noise.is_on() && !reads_imu {
                 return Err(refuse_imu_noise().into());
@@ -164,7 +202,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         sim::AeroModel::Nominal => "nominal",
         sim::AeroModel::Realistic(_) => "realistic",
     };
-    match &a.policy {
+    match &student.policy {
         Some(p) => println!("policy    {}", p.display()),
         None => println!("pilot     {:?}", a.pilot),
     }

@@ -180,7 +180,7 @@ pub struct PipelineArgs {
 }
 
 /// A pipeline TOML; parse errors name the key (`rl.adaptive.interval`).
-fn parse_pipeline(text: &str) -> Result<PipelineConfig, ConfigError> {
+pub(super) fn parse_pipeline(text: &str) -> Result<PipelineConfig, ConfigError> {
     toml::from_str(text).map_err(|e| {
         let err = sim::toml_parse_error(text, e, "");
         ConfigError {
