@@ -151,6 +151,17 @@ fn a_pixel_pipeline_pretrains_its_encoder_and_writes_a_run_directory() {
     assert!(String::from_utf8_lossy(&refused.stderr).contains("`pixels.encoder`"));
 }
 
+/// Runs `c` with DAgger into `dir/run` (through a config file in `dir`); returns the run directory.
+fn train_dagger(dir: &std::path::Path, c: &learner::pipeline::PipelineConfig) -> std::path::PathBuf {
+    let p = dir.join("config.toml");
+    std::fs::write(&p, toml::to_string_pretty(c).unwrap()).unwrap();
+    let out_dir = dir.join("run");
+    let (p, o) = (p.to_str().unwrap(), out_dir.to_str().unwrap());
+    let out = bootfly(&["pipeline", "--config", p, "--method", "dagger", "--out", o, "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    out_dir
+}
+
 /// The on-board filter's student (`--obs corners-ekf`) under a noisy gyro: the run completes, and
 /// its student flies under `bootfly eval` with the same sensor file.
 #[test]
@@ -159,13 +170,7 @@ fn a_corners_ekf_pipeline_trains_and_its_student_evaluates_with_the_gyro_noise()
     let mut c = tiny_pipeline_config();
     c.set_obs(learner::pipeline::ObsMode::CornersEkf);
     c.env.imu_noise = sim::ImuNoise { gyro_bias: 0.02, gyro: 0.05, ..Default::default() };
-    let p = dir.join("ekf.toml");
-    std::fs::write(&p, toml::to_string_pretty(&c).unwrap()).unwrap();
-    let out_dir = dir.join("run");
-    let o = out_dir.to_str().unwrap();
-    let out =
-        bootfly(&["pipeline", "--config", p.to_str().unwrap(), "--method", "dagger", "--out", o, "--quiet"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out_dir = train_dagger(&dir, &c);
     let student = out_dir.join("student.bin");
     let s = student.to_str().unwrap();
     let gyro = "configs/env/gyro-noise.toml";
@@ -200,13 +205,8 @@ fn eval_run_flies_the_student_with_the_runs_filter() {
         position: 0.03,
         ..sim::FilterTuning::default()
     };
-    let p = dir.join("no-gyro.toml");
-    std::fs::write(&p, toml::to_string_pretty(&c).unwrap()).unwrap();
-    let out_dir = dir.join("run");
+    let out_dir = train_dagger(&dir, &c);
     let o = out_dir.to_str().unwrap();
-    let out =
-        bootfly(&["pipeline", "--config", p.to_str().unwrap(), "--method", "dagger", "--out", o, "--quiet"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let protocol = ["--trials", "2", "--max-steps", "60", "--blackout", "0.3"];
     let report = |args: &[&str]| {
         let ev = bootfly(&[&["eval"], args, &protocol[..]].concat());

@@ -996,6 +996,21 @@ mod tests {
         assert_eq!(run(&noisy).0, noisy_frames, "the IMU error is seeded");
     }
 
+    /// Two envs of `env` climb with a turn for 20 steps (the filter must follow the attitude and
+    /// the speed) under a `corners-ekf` Observer with `tuning`; returns its frames, the envs'
+    /// privileged observations and their corner frames.
+    fn climb_with_filter(env: &EnvConfig, tuning: FilterTuning) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let obs = StudentObs::new(ObsMode::CornersEkf, None).unwrap().with_filter(tuning);
+        let mut venv = VecEnv::new(env, 2, 3).unwrap();
+        let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
+        o.begin(&venv).unwrap();
+        for _ in 0..20 {
+            venv.step(&[0.1, 0.05, 0.0, 0.1, 0.1, 0.0, 0.05, -0.1]);
+            o.advance(&venv).unwrap();
+        }
+        (o.frames(&venv).to_vec(), venv.teacher_obs().to_vec(), venv.corner_frames().to_vec())
+    }
+
     /// A corners + filter frame is the env's corner frame followed by its filter's estimate, which
     /// stays near the true attitude and velocity and reads the gyro through the IMU's noise.
     #[test]
@@ -1004,19 +1019,8 @@ mod tests {
         let noisy =
             EnvConfig { imu_noise: sim::ImuNoise { gyro: 0.05, ..Default::default() }, ..clean.clone() };
         let f = clean.corner_dim() + ESTIMATE_DIM;
-        let run = |env: &EnvConfig| {
-            let obs = StudentObs::new(ObsMode::CornersEkf, None).unwrap();
-            assert_eq!(obs.streams(env), [f]);
-            let mut venv = VecEnv::new(env, 2, 3).unwrap();
-            let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
-            o.begin(&venv).unwrap();
-            for _ in 0..20 {
-                // a gentle climb with a turn: the filter must follow the attitude and the speed
-                venv.step(&[0.1, 0.05, 0.0, 0.1, 0.1, 0.0, 0.05, -0.1]);
-                o.advance(&venv).unwrap();
-            }
-            (o.frames(&venv).to_vec(), venv.teacher_obs().to_vec(), venv.corner_frames().to_vec())
-        };
+        assert_eq!(StudentObs::new(ObsMode::CornersEkf, None).unwrap().streams(&clean), [f]);
+        let run = |env: &EnvConfig| climb_with_filter(env, FilterTuning::default());
         let ((frames, state, corners), (noisy_frames, ..)) = (run(&clean), run(&noisy));
         for i in 0..2 {
             let (frame, s) =
@@ -1042,19 +1046,9 @@ mod tests {
             ..clean.clone()
         };
         let f = clean.corner_dim() + ESTIMATE_DIM;
-        let run = |env: &EnvConfig| {
-            let tuning = FilterTuning { rates: sim::RateSource::Model, ..FilterTuning::default() };
-            let obs = StudentObs::new(ObsMode::CornersEkf, None).unwrap().with_filter(tuning);
-            let mut venv = VecEnv::new(env, 2, 3).unwrap();
-            let mut o = Observer::new(&ActorInput::Student(obs), &venv).unwrap();
-            o.begin(&venv).unwrap();
-            for _ in 0..20 {
-                venv.step(&[0.1, 0.05, 0.0, 0.1, 0.1, 0.0, 0.05, -0.1]);
-                o.advance(&venv).unwrap();
-            }
-            (o.frames(&venv).to_vec(), venv.teacher_obs().to_vec())
-        };
-        let ((frames, state), (noisy_frames, _)) = (run(&clean), run(&noisy));
+        let no_gyro = FilterTuning { rates: sim::RateSource::Model, ..FilterTuning::default() };
+        let ((frames, state, _), (noisy_frames, ..)) =
+            (climb_with_filter(&clean, no_gyro), climb_with_filter(&noisy, no_gyro));
         assert_eq!(frames, noisy_frames, "the gyro's noise reached the frame");
         for i in 0..2 {
             let (frame, s) =

@@ -307,12 +307,7 @@ impl Estimator {
         self.r *= Rotation3::new(rate * dt).matrix();
         orthonormalize(&mut self.r);
 
-        let mut f = Cov::identity();
-        f.fixed_view_mut::<3, 3>(P, V).copy_from(&(Matrix3::identity() * dt));
-        f.fixed_view_mut::<3, 3>(V, V)
-            .copy_from(&(Matrix3::identity() - half * drag * half.transpose() * dt));
-        f.fixed_view_mut::<3, 3>(V, THETA).copy_from(&(-half * force.cross_matrix() * dt));
-        f.fixed_view_mut::<3, 3>(THETA, THETA).copy_from(&(Matrix3::identity() - rate.cross_matrix() * dt));
+        let mut f = motion_jacobian(&rate, &half, &drag, &force, dt);
         f.fixed_view_mut::<3, 3>(THETA, BIAS).copy_from(&(-Matrix3::identity() * dt));
         self.cov = f * self.cov * f.transpose();
         let t = &self.tuning;
@@ -366,12 +361,7 @@ impl Estimator {
         self.bias = end.body_rates;
         self.motors = end.motor_speeds;
 
-        let mut f = Cov::identity();
-        f.fixed_view_mut::<3, 3>(P, V).copy_from(&(Matrix3::identity() * dt));
-        f.fixed_view_mut::<3, 3>(V, V)
-            .copy_from(&(Matrix3::identity() - half * drag * half.transpose() * dt));
-        f.fixed_view_mut::<3, 3>(V, THETA).copy_from(&(-half * force.cross_matrix() * dt));
-        f.fixed_view_mut::<3, 3>(THETA, THETA).copy_from(&(Matrix3::identity() - rate.cross_matrix() * dt));
+        let mut f = motion_jacobian(&rate, &half, &drag, &force, dt);
         // the attitude turns at the mean of the step's start and end rates
         f.fixed_view_mut::<3, 3>(THETA, BIAS).copy_from(&((Matrix3::identity() + rate_jac) * (0.5 * dt)));
         f.fixed_view_mut::<3, 3>(BIAS, BIAS).copy_from(&rate_jac);
@@ -546,6 +536,25 @@ impl Estimator {
     }
 }
 
+/// The error-state transition of one step of `dt` s for the position, velocity and attitude
+/// blocks (the fourth block, bias or rates, is the caller's): turning at `rate`, with `half` the
+/// attitude at mid-step, `drag` the linear drag over the mass and `force` the mass-normalised
+/// body-frame force.
+fn motion_jacobian(
+    rate: &Vector3<f64>,
+    half: &Matrix3<f64>,
+    drag: &Matrix3<f64>,
+    force: &Vector3<f64>,
+    dt: f64,
+) -> Cov {
+    let mut f = Cov::identity();
+    f.fixed_view_mut::<3, 3>(P, V).copy_from(&(Matrix3::identity() * dt));
+    f.fixed_view_mut::<3, 3>(V, V).copy_from(&(Matrix3::identity() - half * drag * half.transpose() * dt));
+    f.fixed_view_mut::<3, 3>(V, THETA).copy_from(&(-half * force.cross_matrix() * dt));
+    f.fixed_view_mut::<3, 3>(THETA, THETA).copy_from(&(Matrix3::identity() - rate.cross_matrix() * dt));
+    f
+}
+
 /// Keeps a rotation matrix a rotation after many products (Gram–Schmidt on its columns).
 fn orthonormalize(r: &mut Matrix3<f64>) {
     let x = r.column(0).normalize();
@@ -578,7 +587,7 @@ mod tests {
 
     /// The scripted pilot flies `steps` steps of SplitS with the filter beside it; returns the
     /// attitude (°), velocity (m/s) and position (m) errors after the first half second.
-    fn fly(shared: &EnvShared, filter: &mut Estimator, steps: usize) -> [Vec<f64>; 3] {
+    fn fly(shared: &EnvShared, filter: &mut Estimator, steps: usize) -> [Vec<f64>; 4] {
         fly_kicked(shared, filter, steps, None)
     }
 
@@ -589,14 +598,14 @@ mod tests {
         filter: &mut Estimator,
         steps: usize,
         kick: Option<(usize, Vector3<f64>)>,
-    ) -> [Vec<f64>; 3] {
+    ) -> [Vec<f64>; 4] {
         let mut env = Env::new(shared, 0, 4);
         let pilot = ScriptedPilot::default();
         let mut frame = vec![0.0f32; shared.cfg.corner_dim()];
         env.write_corner_frame(&mut frame);
         filter.observe_gyro(&env.state().body_rates);
         filter.update(&shared.camera, &shared.track.gates, &frame);
-        let mut errors = [Vec::new(), Vec::new(), Vec::new()];
+        let mut errors = [Vec::new(), Vec::new(), Vec::new(), Vec::new()];
         for step in 0..steps {
             if let Some((_, by)) = kick.filter(|k| k.0 == step) {
                 filter.p += by;
@@ -619,6 +628,7 @@ mod tests {
                 errors[0].push(attitude_error_deg(filter.rotation(), &s.rotation()));
                 errors[1].push((filter.velocity() - s.velocity).norm());
                 errors[2].push((filter.position() - s.position).norm());
+                errors[3].push((filter.rates() - s.body_rates).norm());
             }
         }
         errors
@@ -632,6 +642,21 @@ mod tests {
 
     fn max(v: &[f64]) -> f64 {
         v.iter().copied().fold(0.0, f64::max)
+    }
+
+    /// A lap of the scripted pilot on noisy corners stays within 0.5° median / 3° max attitude,
+    /// 0.15 / 0.6 m/s velocity and 0.1 / 0.5 m position error; returns the body-rate errors.
+    fn assert_tracks_a_lap(shared: &EnvShared, f: &mut Estimator) -> Vec<f64> {
+        let [att, vel, pos, rates] = fly(shared, f, 900);
+        assert!(
+            median(&att) < 0.5 && max(&att) < 3.0,
+            "attitude ° median {} max {}",
+            median(&att),
+            max(&att)
+        );
+        assert!(median(&vel) < 0.15 && max(&vel) < 0.6, "velocity median {} max {}", median(&vel), max(&vel));
+        assert!(median(&pos) < 0.1 && max(&pos) < 0.5, "position median {} max {}", median(&pos), max(&pos));
+        rates
     }
 
     #[test]
@@ -667,16 +692,7 @@ mod tests {
     #[test]
     fn it_tracks_the_scripted_pilot_through_a_lap_of_noisy_corners() {
         let shared = splits(true);
-        let mut f = filter(&shared);
-        let [att, vel, pos] = fly(&shared, &mut f, 900);
-        assert!(
-            median(&att) < 0.5 && max(&att) < 3.0,
-            "attitude ° median {} max {}",
-            median(&att),
-            max(&att)
-        );
-        assert!(median(&vel) < 0.15 && max(&vel) < 0.6, "velocity median {} max {}", median(&vel), max(&vel));
-        assert!(median(&pos) < 0.1 && max(&pos) < 0.5, "position median {} max {}", median(&pos), max(&pos));
+        assert_tracks_a_lap(&shared, &mut filter(&shared));
     }
 
     /// Without a gyro the nominal model predicts the rates and the corners correct them: on the
@@ -685,33 +701,9 @@ mod tests {
     #[test]
     fn without_a_gyro_the_vehicle_model_tracks_the_scripted_pilot_through_a_lap() {
         let shared = splits(true);
-        let mut f =
-            Estimator::new(&shared, FilterTuning { rates: RateSource::Model, ..FilterTuning::default() });
-        let [att, vel, pos] = fly(&shared, &mut f, 900);
-        assert!(
-            median(&att) < 0.5 && max(&att) < 3.0,
-            "attitude ° median {} max {}",
-            median(&att),
-            max(&att)
-        );
-        assert!(median(&vel) < 0.15 && max(&vel) < 0.6, "velocity median {} max {}", median(&vel), max(&vel));
-        assert!(median(&pos) < 0.1 && max(&pos) < 0.5, "position median {} max {}", median(&pos), max(&pos));
-        let mut env = Env::new(&shared, 0, 4);
-        let mut f =
-            Estimator::new(&shared, FilterTuning { rates: RateSource::Model, ..FilterTuning::default() });
-        let (pilot, mut frame) = (ScriptedPilot::default(), vec![0.0f32; shared.cfg.corner_dim()]);
-        let mut worst: f64 = 0.0;
-        for step in 0..300 {
-            let action = pilot.act(&env);
-            env.step(&shared, &action);
-            env.write_corner_frame(&mut frame);
-            f.predict_model(&shared.vehicle, &action, shared.dt, shared.substeps);
-            f.update(&shared.camera, &shared.track.gates, &frame);
-            if step >= 30 {
-                worst = worst.max((f.rates() - env.state().body_rates).norm());
-            }
-        }
-        assert!(worst < 0.2, "body-rate error up to {worst} rad/s");
+        let no_gyro = FilterTuning { rates: RateSource::Model, ..FilterTuning::default() };
+        let rates = assert_tracks_a_lap(&shared, &mut Estimator::new(&shared, no_gyro));
+        assert!(max(&rates) < 0.2, "body-rate error up to {} rad/s", max(&rates));
     }
 
     /// Started 0.4 m off the truth (the start cube's reach), the corners pull the estimate in.
@@ -720,7 +712,7 @@ mod tests {
         let shared = splits(true);
         let mut f = filter(&shared);
         f.p += Vector3::new(0.25, -0.25, 0.2);
-        let [_, _, pos] = fly(&shared, &mut f, 120);
+        let [_, _, pos, _] = fly(&shared, &mut f, 120);
         assert!(max(&pos[pos.len() - 30..]) < 0.1, "position error at the end {:?}", &pos[pos.len() - 5..]);
     }
 
@@ -736,7 +728,7 @@ mod tests {
                 .iter()
                 .map(|&at| {
                     let mut f = Estimator::new(&shared, FilterTuning { position, ..FilterTuning::default() });
-                    let [_, vel, _] =
+                    let [_, vel, ..] =
                         fly_kicked(&shared, &mut f, at + 31, Some((at, Vector3::new(0.08, -0.05, 0.03))));
                     // errors are recorded from step 30 on
                     max(&vel[at - 30..])
