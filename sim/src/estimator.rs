@@ -69,7 +69,8 @@ pub const ESTIMATE_DIM: usize = 12;
 /// Most gate corners considered per frame (16 gates, in track order; the builtin tracks have 7).
 const MAX_CANDIDATES: usize = 64;
 
-/// The filter's noise model, and whether it fills the student's corner frame (`fill_missing`).
+/// The filter's noise model, where its body rates come from (`rates`), and whether it fills the
+/// student's corner frame (`fill_missing`).
 /// The start matches the env's reset (at rest, level, facing the track's start yaw, somewhere in
 /// the start cube); the process noise covers what the nominal model misses (the thrust the motors
 /// really deliver, the rate loop, actuation noise, with `position` sudden displacements).
@@ -586,7 +587,8 @@ mod tests {
     }
 
     /// The scripted pilot flies `steps` steps of SplitS with the filter beside it; returns the
-    /// attitude (°), velocity (m/s) and position (m) errors after the first half second.
+    /// attitude (°), velocity (m/s), position (m) and body-rate (rad/s) errors after the first
+    /// half second.
     fn fly(shared: &EnvShared, filter: &mut Estimator, steps: usize) -> [Vec<f64>; 4] {
         fly_kicked(shared, filter, steps, None)
     }
