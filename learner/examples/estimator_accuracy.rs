@@ -163,15 +163,6 @@ struct Mismatch {
     action_noise: f64,
 }
 
-impl Mismatch {
-    fn push(&mut self, kind: &str) {
-        match kind {
-            "realistic" => self.realistic = true,
-            _ => self.randomized = true,
-        }
-    }
-}
-
 /// `key=value` arguments after the probe's three set [`FilterTuning`] fields or, for
 /// `blackout_prob`, `jump_prob` and `jump_size`, the env's evaluation disturbances (paper
 /// Table 3); `clean` switches the camera's noise and dropout off, `no_gyro` predicts the rates
@@ -184,35 +175,35 @@ fn tuning_args() -> Result<(FilterTuning, bool, Mismatch, Disturbances), Box<dyn
     let mut clean = false;
     let mut m = Mismatch::default();
     for arg in std::env::args().skip(4) {
-        if arg == "clean" {
-            clean = true;
-            continue;
-        }
-        if arg == "no_gyro" {
-            t.rates = RateSource::Model;
-            continue;
-        }
-        if let Some(kind) = ["realistic", "randomized"].into_iter().find(|k| *k == arg) {
-            m.push(kind);
-            continue;
-        }
-        let (key, value) = arg.split_once('=').ok_or(format!("{arg}: want key=value or clean"))?;
-        let value: f64 = value.parse()?;
-        match key {
-            "start_attitude" => t.start_attitude = value,
-            "start_bias" => t.start_bias = value,
-            "accel" => t.accel = value,
-            "position" => t.position = value,
-            "gyro" => t.gyro = value,
-            "bias_walk" => t.bias_walk = value,
-            "rate_noise" => t.rate_noise = value,
-            "gate_chi2" => t.gate_chi2 = value,
-            "ambiguity" => t.ambiguity = value,
-            "blackout_prob" => d.blackout_prob = value,
-            "jump_prob" => d.jump_prob = value,
-            "jump_size" => d.jump_size = value,
-            "action_noise" => m.action_noise = value,
-            _ => return Err(format!("{key}: not a FilterTuning or Disturbances field").into()),
+        match arg.as_str() {
+            "clean" => clean = true,
+            "no_gyro" => t.rates = RateSource::Model,
+            "realistic" => m.realistic = true,
+            "randomized" => m.randomized = true,
+            pair => {
+                let (key, value) = pair.split_once('=').ok_or(format!("{pair}: want key=value or a flag"))?;
+                let value: f64 = value.parse()?;
+                match key {
+                    "start_attitude" => t.start_attitude = value,
+                    "start_bias" => t.start_bias = value,
+                    "accel" => t.accel = value,
+                    "position" => t.position = value,
+                    "gyro" => t.gyro = value,
+                    "bias_walk" => t.bias_walk = value,
+                    "rate_noise" => t.rate_noise = value,
+                    "gate_chi2" => t.gate_chi2 = value,
+                    "ambiguity" => t.ambiguity = value,
+                    "blackout_prob" => d.blackout_prob = value,
+                    "jump_prob" => d.jump_prob = value,
+                    "jump_size" => d.jump_size = value,
+                    "action_noise" => m.action_noise = value,
+                    _ => {
+                        return Err(
+                            format!("{key}: not a FilterTuning, Disturbances or mismatch field").into()
+                        );
+                    }
+                }
+            }
         }
     }
     Ok((t, clean, m, d))

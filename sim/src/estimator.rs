@@ -330,7 +330,8 @@ impl Estimator {
         let cmd = Command::from_action(vehicle, action);
         let start = QuadState {
             position: self.p,
-            attitude: *UnitQuaternion::from_matrix(&self.r).quaternion(),
+            attitude: *UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(self.r))
+                .quaternion(),
             velocity: self.v,
             body_rates: self.bias,
             motor_speeds: self.motors,
