@@ -140,6 +140,10 @@ pub struct EvalArgs {
     /// size of a position jump, m
     #[arg(long, default_value_t = 0.5)]
     pub jump_size: f64,
+    /// fly vehicles and gates randomised per episode (`env.randomization` switched on with its
+    /// ranges: mass, thrust map, drag, gate size), which a filter's nominal model does not know
+    #[arg(long)]
+    pub randomize: bool,
     /// the `--obs corners-ekf` filter's position process noise, m per step (`filter.position` of
     /// a pipeline config; 0 unless given)
     #[arg(long)]

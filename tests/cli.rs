@@ -77,6 +77,31 @@ fn eval_flies_a_trained_teacher() {
     assert!(stderr.contains("env.imu_noise"), "{stderr}");
 }
 
+/// The shipped randomisation-tuned SplitS teacher flies the realistic mode, which it never trained
+/// on; `--randomize` flies randomised vehicles and gates, and changes the flights.
+#[test]
+fn eval_flies_the_randomised_teacher_in_the_realistic_mode_and_on_randomised_vehicles() {
+    let teacher = concat!(env!("CARGO_MANIFEST_DIR"), "/artifacts/teacher-splits-dr.bin");
+    let args = ["eval", "--policy", teacher, "--trials", "4", "--max-laps", "1"];
+    let run = |extra: &[&str]| {
+        let out = bootfly(&[&args[..], extra].concat());
+        let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+        stdout
+    };
+    let sr_100 = |out: &str| out.lines().any(|l| l.starts_with("SR") && l.contains("100.0%"));
+    let realistic = run(&["--mode", "realistic"]);
+    assert!(realistic.contains("mode      realistic, TWR 2.70\n") && sr_100(&realistic), "{realistic}");
+    let randomized = run(&["--randomize"]);
+    assert!(
+        randomized.contains("mode      nominal, TWR 2.70, randomised vehicles and gates"),
+        "{randomized}"
+    );
+    let mge = |out: &str| out.lines().find(|l| l.starts_with("MGE")).map(str::to_owned);
+    let plain = run(&[]);
+    assert!(mge(&randomized).is_some() && mge(&randomized) != mge(&plain), "{randomized}\n{plain}");
+}
+
 #[test]
 fn malformed_track_file_exits_64_naming_the_key() {
     let dir = std::env::temp_dir().join(format!("bootfly-cli-{}", std::process::id()));

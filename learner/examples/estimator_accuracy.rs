@@ -179,6 +179,7 @@ fn tuning_args() -> Result<(FilterTuning, bool, Mismatch, Disturbances), Box<dyn
             "clean" => clean = true,
             "no_gyro" => t.rates = RateSource::Model,
             "realistic" => m.realistic = true,
+            "filter_realistic" => t.aero = AeroModel::Realistic(AeroCoeffs::default()),
             "randomized" => m.randomized = true,
             pair => {
                 let (key, value) = pair.split_once('=').ok_or(format!("{pair}: want key=value or a flag"))?;

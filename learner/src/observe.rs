@@ -310,6 +310,9 @@ impl StudentObs {
 }
 
 /// What an actor network is fed.
+// The student variant carries its filter's tuning (with an aerodynamic model, ≈ 200 bytes); an
+// actor holds one of these, never a collection, so boxing it would buy nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Debug, Default)]
 pub enum ActorInput {
     /// The privileged state (teacher).

@@ -513,4 +513,22 @@ mod tests {
         };
         assert!(bad.validate().unwrap_err().to_string().contains("teacher.obs_noise"));
     }
+
+    /// The shipped randomisation stage starts from the robust teacher and randomises the vehicle
+    /// (not the gates) on the nominal aerodynamics.
+    #[test]
+    fn the_randomised_teacher_config_fine_tunes_the_robust_teacher_on_randomised_vehicles() {
+        let cfg: TeacherConfig =
+            toml::from_str(include_str!("../../configs/teacher-splits-dr.toml")).unwrap();
+        cfg.validate().unwrap();
+        assert_eq!(
+            cfg.init_policy.as_deref(),
+            Some(std::path::Path::new("artifacts/teacher-splits-robust.bin"))
+        );
+        let r = cfg.env.randomization;
+        assert!(r.enabled);
+        assert_eq!((r.mass, r.thrust_map, r.drag), (0.1, 0.2, 0.5));
+        assert_eq!(cfg.env.aero, sim::AeroModel::Nominal, "the realistic mode stays unseen");
+        assert_eq!(cfg.action_noise, ActionNoise { std: 0.1, tau: 0.05 });
+    }
 }

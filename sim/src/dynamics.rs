@@ -84,6 +84,31 @@ pub fn rotor_thrusts(
     }
 }
 
+/// The body-frame force (N) of rotor thrusts `thrusts` (from [`rotor_thrusts`]) at rotor speeds
+/// `motor_speeds` and body-frame airspeed `v_b`: the thrust, the linear drag and, in the realistic
+/// mode, its extra terms (see [`crate::aero`]).
+#[inline]
+pub fn body_force(
+    vehicle: &Vehicle,
+    aero: &AeroModel,
+    thrusts: &Vector4<f64>,
+    motor_speeds: &Vector4<f64>,
+    v_b: &Vector3<f64>,
+) -> Vector3<f64> {
+    let p = &vehicle.params;
+    let mut force_b = Vector3::new(0.0, 0.0, thrusts.sum())
+        - Vector3::new(p.drag[0] * v_b.x, p.drag[1] * v_b.y, p.drag[2] * v_b.z);
+    if let AeroModel::Realistic(c) = aero {
+        let v3 = v_b.map(|x| x * x * x);
+        force_b -= Vector3::new(c.cubic_drag[0] * v3.x, c.cubic_drag[1] * v3.y, c.cubic_drag[2] * v3.z);
+        force_b.z += c.horizontal_lift * (v_b.x * v_b.x + v_b.y * v_b.y);
+        let h = c.rotor_drag * motor_speeds.sum();
+        force_b.x -= h * v_b.x;
+        force_b.y -= h * v_b.y;
+    }
+    force_b
+}
+
 /// Time derivative of the state under commanded motor speeds `motor_cmd`.
 #[inline]
 pub fn derivative(vehicle: &Vehicle, aero: &AeroModel, s: &QuadState, motor_cmd: &Vector4<f64>) -> QuadState {
@@ -91,17 +116,7 @@ pub fn derivative(vehicle: &Vehicle, aero: &AeroModel, s: &QuadState, motor_cmd:
     let r = s.rotation();
     let v_b = r.transpose() * s.velocity;
     let f = rotor_thrusts(vehicle, aero, &s.motor_speeds, v_b.z);
-
-    let mut force_b = Vector3::new(0.0, 0.0, f.sum())
-        - Vector3::new(p.drag[0] * v_b.x, p.drag[1] * v_b.y, p.drag[2] * v_b.z);
-    if let AeroModel::Realistic(c) = aero {
-        let v3 = v_b.map(|x| x * x * x);
-        force_b -= Vector3::new(c.cubic_drag[0] * v3.x, c.cubic_drag[1] * v3.y, c.cubic_drag[2] * v3.z);
-        force_b.z += c.horizontal_lift * (v_b.x * v_b.x + v_b.y * v_b.y);
-        let h = c.rotor_drag * s.motor_speeds.sum();
-        force_b.x -= h * v_b.x;
-        force_b.y -= h * v_b.y;
-    }
+    let force_b = body_force(vehicle, aero, &f, &s.motor_speeds, &v_b);
 
     // τ_prop = Σ τ_i + r_i × f_i with f_i along +z_B: r × f = (y f, −x f, 0).
     let mut torque = Vector3::zeros();

@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use crate::aero::AeroModel;
 use crate::camera::{MIN_DEPTH, MISSING};
 use crate::controller::{self, Command, motor_command};
-use crate::dynamics::QuadState;
+use crate::dynamics::{QuadState, body_force, rotor_thrusts};
 use crate::observation::teacher_layout as at;
 use crate::track::Gate;
 use crate::vehicle::{GRAVITY, Vehicle};
@@ -93,6 +93,10 @@ pub struct FilterTuning {
     pub bias_walk: f64,
     /// Where the body rates come from: the gyro, or the vehicle model alone.
     pub rates: RateSource,
+    /// The aerodynamics the filter's model flies (`nominal`: the paper's linear drag; a
+    /// `realistic` table: the realistic mode's extra terms, for a filter that has an identified
+    /// aerodynamic model of the drone it flies, as a real estimator would).
+    pub aero: AeroModel,
     /// With [`RateSource::Model`]: unmodelled change of the body rates, rad/s per control step
     /// (white; covers the real thrusts, actuation noise and aerodynamics the model lacks).
     pub rate_noise: f64,
@@ -140,6 +144,7 @@ impl Default for FilterTuning {
             gyro: 0.06,
             bias_walk: 0.002,
             rates: RateSource::Gyro,
+            aero: AeroModel::Nominal,
             rate_noise: 0.01,
             gate_chi2: 13.8,
             ambiguity: 4.0,
@@ -301,7 +306,8 @@ impl Estimator {
         let half = self.r * Rotation3::new(rate * (0.5 * dt)).matrix();
         let drag = Matrix3::from_diagonal(&Vector3::from(params.drag)) / params.mass;
         let v_body = half.tr_mul(&self.v);
-        let force = Vector3::new(0.0, 0.0, mean_thrust) - drag * v_body;
+        let force = Vector3::new(0.0, 0.0, mean_thrust) - drag * v_body
+            + aero_extra(vehicle, &self.tuning.aero, &mean, &v_body);
         let accel = half * force - Vector3::new(0.0, 0.0, GRAVITY);
         self.p += self.v * dt + accel * (0.5 * dt * dt);
         self.v += accel * dt;
@@ -336,7 +342,8 @@ impl Estimator {
             body_rates: self.bias,
             motor_speeds: self.motors,
         };
-        let fly = |s: &QuadState, n| controller::step(vehicle, &AeroModel::Nominal, s, &cmd, dt, n);
+        let aero = self.tuning.aero;
+        let fly = |s: &QuadState, n| controller::step(vehicle, &aero, s, &cmd, dt, n);
         let end = fly(&start, substeps);
         let coarse = fly(&start, JACOBIAN_SUBSTEPS);
         let mut rate_jac = Matrix3::zeros();
@@ -557,6 +564,23 @@ fn motion_jacobian(
     f
 }
 
+/// What `aero` adds to the nominal model's thrust and linear drag at rotor speeds `motors` and
+/// body-frame airspeed `v_body`, as a specific force (m/s², body frame).
+fn aero_extra(
+    vehicle: &Vehicle,
+    aero: &AeroModel,
+    motors: &Vector4<f64>,
+    v_body: &Vector3<f64>,
+) -> Vector3<f64> {
+    if *aero == AeroModel::Nominal {
+        return Vector3::zeros();
+    }
+    let force = |aero: &AeroModel| {
+        body_force(vehicle, aero, &rotor_thrusts(vehicle, aero, motors, v_body.z), motors, v_body)
+    };
+    (force(aero) - force(&AeroModel::Nominal)) / vehicle.params.mass
+}
+
 /// Keeps a rotation matrix a rotation after many products (Gram–Schmidt on its columns).
 fn orthonormalize(r: &mut Matrix3<f64>) {
     let x = r.column(0).normalize();
@@ -707,6 +731,24 @@ mod tests {
         let no_gyro = FilterTuning { rates: RateSource::Model, ..FilterTuning::default() };
         let rates = assert_tracks_a_lap(&shared, &mut Estimator::new(&shared, no_gyro));
         assert!(max(&rates) < 0.2, "body-rate error up to {} rad/s", max(&rates));
+    }
+
+    /// In the realistic mode the nominal model misses the thrust lost to inflow and the extra
+    /// drag; a filter that models them tracks the velocity better through the same lap.
+    #[test]
+    fn a_filter_with_the_realistic_aerodynamics_tracks_the_realistic_mode_closer() {
+        let mut cfg = splits(true).cfg.clone();
+        cfg.aero = AeroModel::Realistic(Default::default());
+        let realistic = EnvShared::new(&cfg, Track::builtin("splits").unwrap()).unwrap();
+        let velocity_error = |aero: AeroModel| {
+            let mut f = Estimator::new(&realistic, FilterTuning { aero, ..FilterTuning::default() });
+            let [_, vel, _, _] = fly(&realistic, &mut f, 900);
+            (median(&vel), max(&vel))
+        };
+        let (matched, matched_max) = velocity_error(cfg.aero);
+        let (nominal, _) = velocity_error(AeroModel::Nominal);
+        assert!(matched < 0.1 && matched_max < 0.6, "realistic model: {matched} / {matched_max}");
+        assert!(nominal > 2.0 * matched, "nominal model {nominal} against {matched}");
     }
 
     /// Started 0.4 m off the truth (the start cube's reach), the corners pull the estimate in.

@@ -126,8 +126,8 @@ fn flag_setup(a: &EvalArgs) -> Result<StudentSetup, ConfigError> {
     if let Some(q) = a.filter_position {
         filter.position = q;
     }
-    if filter.invalid_field().is_some() {
-        return Err(ConfigError::new("eval.filter_position", "must be finite and ≥ 0"));
+    if let Some(field) = filter.invalid_field() {
+        return Err(ConfigError::new(format!("eval.filter_{field}"), "must be finite and ≥ 0"));
     }
     Ok(StudentSetup { policy: a.policy.clone(), obs: a.obs.into(), filter, encoder: a.encoder.clone() })
 }
@@ -140,6 +140,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             (env, track, flag_setup(&a)?)
         }
     };
+    env_cfg.randomization.enabled |= a.randomize;
     let seeds = if a.seeds.is_empty() { vec![a.seed] } else { a.seeds.clone() };
     let eval_for = |seed: u64| EvalConfig {
         trials: a.trials,
@@ -207,7 +208,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         None => println!("pilot     {:?}", a.pilot),
     }
     println!("track     {} ({} gates, lap ≈ {:.1} m)", track.name, track.gates.len(), track.lap_length());
-    println!("mode      {mode}, TWR {:.2}", sim::Vehicle::new(env_cfg.vehicle.clone())?.thrust_to_weight());
+    let randomized = if env_cfg.randomization.enabled { ", randomised vehicles and gates" } else { "" };
+    println!(
+        "mode      {mode}, TWR {:.2}{randomized}",
+        sim::Vehicle::new(env_cfg.vehicle.clone())?.thrust_to_weight()
+    );
     let over = if seeds.len() > 1 { format!(", pooled over seeds {seeds:?}") } else { String::new() };
     println!("trials    {} (≤ {} laps or {} steps{over})", report.trials, eval.max_laps, eval.max_steps);
     println!("{:<20}{:>10}", "metric", "value");

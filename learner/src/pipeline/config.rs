@@ -454,6 +454,9 @@ mod tests {
             FilterTuning { rates: sim::RateSource::Model, rate_noise: 0.02, ..FilterTuning::default() };
         assert_eq!(parsed.filter, no_gyro);
         assert!(toml::from_str::<PipelineConfig>("[filter]\nrates = \"imu\"\n").is_err());
+        let parsed: PipelineConfig = toml::from_str("[filter.aero.realistic]\nrotor_drag = 1e-5\n").unwrap();
+        let coeffs = sim::AeroCoeffs { rotor_drag: 1e-5, ..sim::AeroCoeffs::default() };
+        assert_eq!(parsed.filter.aero, sim::AeroModel::Realistic(coeffs));
         c.filter = FilterTuning { rate_noise: f64::NAN, ..FilterTuning::default() };
         assert!(matches!(c.validate(), Err(LearnerError::Config { key: "filter", .. })));
         // α from training episodes needs windows that full-length episodes can end in.
