@@ -497,25 +497,35 @@ impl Observer {
                 let corners = venv.corner_frames();
                 let c = f / 2;
                 let OwnWindows { frames, detected, trackers, .. } = own;
-                for (i, frame) in frames.chunks_exact_mut(f).enumerate() {
-                    let now = &corners[i * c..(i + 1) * c];
-                    let fresh = all_fresh || venv.terminated()[i] || venv.truncated()[i];
-                    let (shown, motion) = frame.split_at_mut(c);
-                    if let Some(tracker) = trackers.get_mut(i) {
-                        if fresh {
-                            tracker.reset();
-                        }
-                        tracker.update(now, shown, motion);
-                        continue;
-                    }
-                    let past = &mut detected[i * h * c..(i + 1) * h * c];
-                    // At an episode's first frame the window still holds the last episode's.
-                    if fresh {
-                        past.fill(pad);
-                    }
-                    track_corners(now, past, shown, motion);
-                    past.copy_within(c.., 0);
-                    past[(h - 1) * c..].copy_from_slice(now);
+                let fresh = |i: usize| all_fresh || venv.terminated()[i] || venv.truncated()[i];
+                // each env's corners are matched apart from the others': over the rayon pool
+                if trackers.is_empty() {
+                    // gate order: each slot is one corner, differenced against its own history
+                    frames
+                        .par_chunks_exact_mut(f)
+                        .zip(detected.par_chunks_exact_mut(h * c))
+                        .enumerate()
+                        .for_each(|(i, (frame, past))| {
+                            let now = &corners[i * c..(i + 1) * c];
+                            let (shown, motion) = frame.split_at_mut(c);
+                            // At an episode's first frame the window still holds the last episode's.
+                            if fresh(i) {
+                                past.fill(pad);
+                            }
+                            track_corners(now, past, shown, motion);
+                            past.copy_within(c.., 0);
+                            past[(h - 1) * c..].copy_from_slice(now);
+                        });
+                } else {
+                    frames.par_chunks_exact_mut(f).zip(trackers.par_iter_mut()).enumerate().for_each(
+                        |(i, (frame, tracker))| {
+                            let (shown, motion) = frame.split_at_mut(c);
+                            if fresh(i) {
+                                tracker.reset();
+                            }
+                            tracker.update(&corners[i * c..(i + 1) * c], shown, motion);
+                        },
+                    );
                 }
             }
             None if mode == Some(ObsMode::CornersEkf) => {
