@@ -235,3 +235,30 @@ fn eval_run_flies_the_student_with_the_runs_filter() {
     let both = bootfly(&["eval", "--run", o, "--obs", "corners"]);
     assert!(!both.status.success());
 }
+
+/// A run on a track file keeps a copy of it (`track.toml`): the run resumes and its student
+/// evaluates with `eval --run` after the original file is gone.
+#[test]
+fn a_run_on_a_track_file_keeps_the_file_for_resume_and_eval() {
+    let dir = temp_dir("cli-pipe-track-file");
+    let kidney = std::fs::read_to_string("configs/tracks/kidney.toml").unwrap();
+    let renamed = kidney.replacen("name = \"kidney\"", "name = \"my-kidney\"", 1);
+    assert_ne!(renamed, kidney, "the shipped file names its track");
+    let track = dir.join("my-kidney.toml");
+    std::fs::write(&track, &renamed).unwrap();
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, tiny_toml()).unwrap();
+    let out_dir = dir.join("run");
+    let (c, o, t) = (cfg.to_str().unwrap(), out_dir.to_str().unwrap(), track.to_str().unwrap());
+    let out =
+        bootfly(&["pipeline", "--config", c, "--method", "dagger", "--track", t, "--out", o, "--quiet"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(std::fs::read_to_string(out_dir.join("track.toml")).unwrap(), renamed);
+    std::fs::remove_file(&track).unwrap();
+    let ev = bootfly(&["eval", "--run", o, "--trials", "1", "--max-steps", "20"]);
+    let ev_out = String::from_utf8_lossy(&ev.stdout);
+    assert!(ev.status.success(), "{ev_out}\n{}", String::from_utf8_lossy(&ev.stderr));
+    assert!(ev_out.contains("track     my-kidney ("), "{ev_out}");
+    let again = bootfly(&["pipeline", "--out", o, "--resume", "--quiet"]);
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+}

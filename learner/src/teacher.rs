@@ -272,10 +272,18 @@ fn new_learner(cfg: &TeacherConfig, device: &Device) -> Result<PpoLearner, Learn
     Ok(learner)
 }
 
-/// Train a teacher on `cfg.env.track` until `cfg.total_steps` env steps.
-pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherOutcome, LearnerError> {
+/// Train a teacher on the builtin track `cfg.env.track` until `cfg.total_steps` env steps.
+pub fn train(cfg: &TeacherConfig, opts: TrainOptions<'_>) -> Result<TeacherOutcome, LearnerError> {
+    train_on(cfg, Track::builtin(&cfg.env.track)?, opts)
+}
+
+/// [`train`] on `track` (a track file's, say; `cfg.env.track` is then only its name).
+pub fn train_on(
+    cfg: &TeacherConfig,
+    track: Track,
+    mut opts: TrainOptions<'_>,
+) -> Result<TeacherOutcome, LearnerError> {
     cfg.validate()?;
-    let track = Track::builtin(&cfg.env.track)?;
     let mut env_cfg = cfg.env.clone();
     env_cfg.student_obs = false;
     env_cfg.action_noise = ActionNoise::default();

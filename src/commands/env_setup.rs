@@ -1,6 +1,6 @@
 //! Builds the environment config and track from files and flags (the only place that reads them).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use learner::LearnerError;
 use sim::{AeroCoeffs, AeroModel, EnvConfig, Track, VehicleParams};
@@ -31,12 +31,22 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, prefix: &str) -> R
 
 /// A builtin track name, or a path to a track TOML file.
 pub fn resolve_track(name_or_path: &str) -> Result<Track, ConfigError> {
-    if name_or_path.ends_with(".toml") || Path::new(name_or_path).exists() {
-        let text = read(Path::new(name_or_path), "track")?;
-        Ok(Track::from_toml_str(&text)?)
-    } else {
-        Ok(Track::builtin(name_or_path)?)
+    match track_file(name_or_path) {
+        Some(path) => Ok(Track::from_toml_str(&read(path, "track")?)?),
+        None => Ok(Track::builtin(name_or_path)?),
     }
+}
+
+/// The track file `name_or_path` names, if it is not a builtin track's name.
+pub fn track_file(name_or_path: &str) -> Option<&Path> {
+    let path = Path::new(name_or_path);
+    (name_or_path.ends_with(".toml") || path.exists()).then_some(path)
+}
+
+/// Where a pipeline run directory keeps the track file it flew (absent for a builtin track): its
+/// `config.toml` names the track, and `--resume` and `eval --run` need the file itself.
+pub fn run_track_file(run_dir: &Path) -> PathBuf {
+    run_dir.join("track.toml")
 }
 
 pub fn resolve_env(args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {

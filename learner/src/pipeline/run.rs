@@ -23,7 +23,7 @@ use crate::metrics::{MetricsLine, MetricsSink, read_metrics, remove_phase, trunc
 use crate::observe::{ActorInput, PixelCamera, StudentObs};
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::report::{EvalRow, EvalTable, write_plots};
-use crate::teacher::{IterationReport, TrainOptions, train};
+use crate::teacher::{IterationReport, TrainOptions, train_on};
 
 /// Where to stop early (after that phase's checkpoint) — interruption tests, time slicing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -164,9 +164,10 @@ fn teacher_line(r: &IterationReport) -> MetricsLine {
 }
 
 /// Phase I: the scripted pilot, the configured teacher, a finished one in the run directory, or
-/// a fresh training.
+/// a fresh training on `track`.
 fn teacher_phase(
     cfg: &PipelineConfig,
+    track: &Track,
     dir: &Path,
     opts: &RunOptions<'_>,
     metrics: &mut MetricsSink<'_>,
@@ -206,8 +207,9 @@ fn teacher_phase(
             failed = Some(e);
         }
     };
-    let out = train(
+    let out = train_on(
         &cfg.teacher.train,
+        track.clone(),
         TrainOptions {
             out_dir: Some(&tdir),
             resume,
@@ -370,7 +372,7 @@ pub fn run_pipeline(
     let obs = student_obs(&cfg, track, dir, &opts, &mut metrics, &mut summary)?;
     let student_input = ActorInput::Student(obs.clone());
     let teacher = if cfg.has_teacher() {
-        Some(teacher_phase(&cfg, dir, &opts, &mut metrics, &mut summary)?)
+        Some(teacher_phase(&cfg, track, dir, &opts, &mut metrics, &mut summary)?)
     } else {
         None
     };
