@@ -168,7 +168,8 @@ struct Mismatch {
 /// Table 3); `clean` switches the camera's noise and dropout off, `no_gyro` predicts the rates
 /// with the vehicle model instead of reading the gyro ([`RateSource::Model`]); `realistic`,
 /// `randomized` (mass, thrust map and drag) and `action_noise=STD` fly a vehicle the filter's
-/// nominal model does not know.
+/// nominal model does not know, and `filter_realistic` gives that model the realistic
+/// aerodynamics ([`FilterTuning::aero`]).
 fn tuning_args() -> Result<(FilterTuning, bool, Mismatch, Disturbances), Box<dyn std::error::Error>> {
     let mut t = FilterTuning::default();
     let mut d = Disturbances::default();
