@@ -31,22 +31,31 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, prefix: &str) -> R
 
 /// A builtin track name, or a path to a track TOML file.
 pub fn resolve_track(name_or_path: &str) -> Result<Track, ConfigError> {
-    match track_file(name_or_path) {
-        Some(path) => Ok(Track::from_toml_str(&read(path, "track")?)?),
-        None => Ok(Track::builtin(name_or_path)?),
-    }
+    Ok(resolve_track_source(name_or_path)?.0)
 }
 
-/// The track file `name_or_path` names, if it is not a builtin track's name.
-pub fn track_file(name_or_path: &str) -> Option<&Path> {
+/// [`resolve_track`], with the text of the track file it read (`None` for a builtin track).
+pub fn resolve_track_source(name_or_path: &str) -> Result<(Track, Option<String>), ConfigError> {
     let path = Path::new(name_or_path);
-    (name_or_path.ends_with(".toml") || path.exists()).then_some(path)
+    if name_or_path.ends_with(".toml") || path.exists() {
+        let text = read(path, "track")?;
+        Ok((Track::from_toml_str(&text)?, Some(text)))
+    } else {
+        Ok((Track::builtin(name_or_path)?, None))
+    }
 }
 
 /// Where a pipeline run directory keeps the track file it flew (absent for a builtin track): its
 /// `config.toml` names the track, and `--resume` and `eval --run` need the file itself.
 pub fn run_track_file(run_dir: &Path) -> PathBuf {
     run_dir.join("track.toml")
+}
+
+/// The track a run directory flew: the copy it keeps of a track file, or else `named` (its
+/// config's track name).
+pub fn run_track(run_dir: &Path, named: &str) -> String {
+    let kept = run_track_file(run_dir);
+    if kept.is_file() { kept.display().to_string() } else { named.to_owned() }
 }
 
 pub fn resolve_env(args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {

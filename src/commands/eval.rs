@@ -16,7 +16,7 @@ use crate::cli::{EvalArgs, PilotKind};
 use crate::commands::pipeline::ObsArg;
 use crate::config_error::ConfigError;
 
-use super::env_setup::{config_error, read, resolve_env, run_track_file, with_env_flags};
+use super::env_setup::{config_error, read, resolve_env, run_track, with_env_flags};
 use super::pipeline::parse_pipeline;
 
 /// What `policy` is fed: the state for an MLP (a teacher); for a TCN student the H frames of
@@ -109,10 +109,7 @@ struct StudentSetup {
 fn run_setup(dir: &Path, a: &EvalArgs) -> anyhow::Result<(EnvConfig, Track, StudentSetup)> {
     let cfg = parse_pipeline(&read(&dir.join("config.toml"), "eval.run")?)?;
     cfg.validate().map_err(config_error)?;
-    // a run on a track file keeps a copy of it; a builtin track is named
-    let kept = run_track_file(dir);
-    let default_track = if kept.is_file() { kept.display().to_string() } else { cfg.env.track.clone() };
-    let (env, track) = with_env_flags(cfg.env.clone(), &a.env, &default_track)?;
+    let (env, track) = with_env_flags(cfg.env.clone(), &a.env, &run_track(dir, &cfg.env.track))?;
     let encoder = a
         .encoder
         .clone()

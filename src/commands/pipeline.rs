@@ -19,7 +19,7 @@ use sim::{AeroCoeffs, AeroModel, EnvConfig, VehicleParams};
 use crate::cli::SimMode;
 use crate::config_error::ConfigError;
 
-use super::env_setup::{config_error, parse_toml, read, resolve_track, run_track_file, track_file};
+use super::env_setup::{config_error, parse_toml, read, resolve_track_source, run_track, run_track_file};
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
@@ -342,14 +342,10 @@ pub fn run(a: PipelineArgs) -> anyhow::Result<()> {
         }
         cfg = parse_pipeline(&read(&saved, "config")?)?;
     }
-    // a resumed run on a track file reads the copy its directory keeps
-    let kept = run_track_file(&out);
-    let source = if a.resume && kept.is_file() { kept.display().to_string() } else { cfg.env.track.clone() };
-    let track = resolve_track(&source)?;
-    let copy_track = (!a.resume && !out.join("config.toml").exists())
-        .then(|| track_file(&source).map(|p| read(p, "track")))
-        .flatten()
-        .transpose()?;
+    // a resumed run on a track file reads the copy its directory keeps; a new one writes it
+    let source = if a.resume { run_track(&out, &cfg.env.track) } else { cfg.env.track.clone() };
+    let (track, track_text) = resolve_track_source(&source)?;
+    let copy_track = track_text.filter(|_| !a.resume && !out.join("config.toml").exists());
     cfg.env.track = track.name.clone();
     cfg.resolve();
     cfg.env.validate().map_err(ConfigError::from)?;
@@ -368,6 +364,7 @@ pub fn run(a: PipelineArgs) -> anyhow::Result<()> {
         out.display()
     );
     if let Some(text) = copy_track {
+        let kept = run_track_file(&out);
         std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
         std::fs::write(&kept, text).with_context(|| format!("writing {}", kept.display()))?;
     }
