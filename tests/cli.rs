@@ -208,8 +208,8 @@ fn the_distributed_paper_config_matches_the_paper_preset() {
     assert_eq!(run.student, preset.student);
 }
 
-/// `bootfly train teacher` trains Phase I in-process into a run directory and refuses a
-/// malformed teacher config with exit code 64 naming the key.
+/// `bootfly train teacher` trains Phase I in-process into a run directory (on a builtin track or a
+/// track file) and refuses a malformed teacher config with exit code 64 naming the key.
 #[test]
 fn train_teacher_writes_a_run_directory() {
     let dir = std::env::temp_dir().join(format!("bootfly-cli-teacher-{}", std::process::id()));
@@ -255,5 +255,17 @@ fn train_teacher_writes_a_run_directory() {
     assert!(stderr.contains("env.reward.gate_offset"), "{stderr}");
     // `bootfly train` without the subcommand still needs its run config.
     assert_eq!(bootfly(&["train"]).status.code(), Some(2));
+    // on a track file, whose gates the saved config then carries
+    let kidney = std::fs::read_to_string("configs/tracks/kidney.toml").unwrap();
+    let track = dir.join("my-kidney.toml");
+    std::fs::write(&track, kidney.replacen("name = \"kidney\"", "name = \"my-kidney\"", 1)).unwrap();
+    let run = dir.join("run-file");
+    let (t, o) = (track.to_str().unwrap(), run.to_str().unwrap());
+    let out = bootfly(&["train", "teacher", "--track", t, "--config", c, "--steps", "256", "--out", o]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let saved: learner::TeacherConfig =
+        toml::from_str(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(saved.env.track, "my-kidney");
+    assert_eq!(saved.env.resolve_track().unwrap().gates, sim::Track::builtin("kidney").unwrap().gates);
     let _ = std::fs::remove_dir_all(&dir);
 }

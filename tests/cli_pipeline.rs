@@ -236,10 +236,10 @@ fn eval_run_flies_the_student_with_the_runs_filter() {
     assert!(!both.status.success());
 }
 
-/// A run on a track file keeps a copy of it (`track.toml`): the run resumes and its student
+/// A run on a track file carries the track in its `config.toml`: the run resumes and its student
 /// evaluates with `eval --run` after the original file is gone.
 #[test]
-fn a_run_on_a_track_file_keeps_the_file_for_resume_and_eval() {
+fn a_run_on_a_track_file_carries_the_track_in_its_config_for_resume_and_eval() {
     let dir = temp_dir("cli-pipe-track-file");
     let kidney = std::fs::read_to_string("configs/tracks/kidney.toml").unwrap();
     let renamed = kidney.replacen("name = \"kidney\"", "name = \"my-kidney\"", 1);
@@ -253,7 +253,12 @@ fn a_run_on_a_track_file_keeps_the_file_for_resume_and_eval() {
     let out =
         bootfly(&["pipeline", "--config", c, "--method", "dagger", "--track", t, "--out", o, "--quiet"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert_eq!(std::fs::read_to_string(out_dir.join("track.toml")).unwrap(), renamed);
+    let saved: toml::Value =
+        toml::from_str(&std::fs::read_to_string(out_dir.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(saved["env"]["track"].as_str(), Some("my-kidney"));
+    let spec: sim::TrackSpec = saved["env"]["track_spec"].clone().try_into().unwrap();
+    assert_eq!(spec, sim::TrackSpec::from_toml_str(&renamed).unwrap());
+    // The run no longer needs the file.
     std::fs::remove_file(&track).unwrap();
     let ev = bootfly(&["eval", "--run", o, "--trials", "1", "--max-steps", "20"]);
     let ev_out = String::from_utf8_lossy(&ev.stdout);

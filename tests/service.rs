@@ -197,6 +197,18 @@ fn a_malformed_run_config_exits_64_naming_the_key() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(64), "{stderr}");
     assert!(stderr.contains("teacher.env.obs_noise"), "{stderr}");
+    // A track that is neither builtin nor a readable file is refused before anything starts.
+    for track in ["nowhere", "missing-track.toml"] {
+        let cfg = tiny_config(&dir, 4096);
+        let text = std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("track = \"kidney\"", &format!("track = {track:?}"));
+        std::fs::write(&cfg, text).unwrap();
+        let out = Command::new(BIN).args(["train", "--config", cfg.to_str().unwrap()]).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(64), "{track}: {stderr}");
+        assert!(stderr.contains("key `teacher.env.track`"), "{track}: {stderr}");
+    }
 }
 
 #[test]
@@ -330,6 +342,49 @@ fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
     let device = policy::burn::tensor::Device::flex();
     assert!(policy::Policy::from_bytes(&weights, &device).is_ok(), "rl/best_policy.bin does not load");
     assert!(text.contains("best fine-tuning evaluation: policy v"), "{text}");
+}
+
+/// A plan on a track file: the learner and the coordinator read the file, and the actors (which
+/// never see it) fly its gates from the config in their assignment. The file is a renamed
+/// Figure 8 (6 gates; the default plan's Kidney has 7), so the evaluations' scene shows which.
+#[test]
+fn a_plan_on_a_track_file_flies_that_track_in_every_process() {
+    let dir = temp_dir("track-file-plan");
+    let eight = std::fs::read_to_string("configs/tracks/figure8.toml").unwrap();
+    let renamed = eight.replacen("name = \"figure8\"", "name = \"my-eight\"", 1);
+    assert_ne!(renamed, eight, "the shipped file names its track");
+    let track = dir.join("my-eight.toml");
+    std::fs::write(&track, renamed).unwrap();
+    let cfg = three_phase_config(&dir);
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let on_file = text.replacen("track = \"kidney\"", &format!("track = {:?}", track.to_str().unwrap()), 1);
+    assert_ne!(on_file, text);
+    std::fs::write(&cfg, on_file).unwrap();
+    let run = dir.join("run");
+    let args =
+        ["train", "--config", cfg.to_str().unwrap(), "--actors", "2", "--run-dir", run.to_str().unwrap()];
+    let mut c = Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let status = wait_exit(&mut c, Duration::from_secs(240), "bootfly train");
+    let out = c.wait_with_output().unwrap();
+    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let log = strip_ansi(&log_of(&run.join("coordinator.log")));
+    assert!(status.success(), "{text}\n{log}");
+    assert!(log.contains("run finished: 6144/6144 samples"), "{log}");
+    let bytes = std::fs::read(run.join("run.mcap")).unwrap();
+    let mut gates = std::collections::BTreeSet::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap().filter_map(Result::ok) {
+        if m.channel.topic == "/eval/scene" {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            for e in v["entities"].as_array().unwrap() {
+                let id = e["id"].as_str().unwrap();
+                if id.starts_with("gate_") {
+                    gates.insert(id.to_string());
+                }
+            }
+        }
+    }
+    let want: std::collections::BTreeSet<String> = (0..6).map(|i| format!("gate_{i}")).collect();
+    assert_eq!(gates, want);
 }
 
 /// A pixel student across processes: the coordinator hands the encoder to the actors, which

@@ -213,7 +213,7 @@ impl Worker {
             }
             env.history = history;
         }
-        let track = Track::builtin(&env.track).map_err(|e| bad("track", e.to_string()))?;
+        let track = env.resolve_track().map_err(|e| bad("track", e.to_string()))?;
         let (n, t_len) = (a.num_envs as usize, a.rollout_steps as usize);
         let envs = match (phase, &student) {
             (Phase::Il, Some(s)) => Envs::Mixed(Box::new(MixedEnvs::new(env, s.clone(), track, n, a.seed)?)),

@@ -67,7 +67,7 @@ pub async fn evaluate(
             env.student_obs = false;
             (ActorInput::Teacher, cfg.teacher.eval)
         };
-        let track = sim::Track::builtin(&env.track).map_err(learner::LearnerError::from)?;
+        let track = env.resolve_track().map_err(learner::LearnerError::from)?;
         let selection = if phase == Phase::Rl && student && cfg.rl.select.trials > 0 {
             Some(learner::evaluate_policy(&policy, input.clone(), &env, track.clone(), &cfg.rl.select)?)
         } else {

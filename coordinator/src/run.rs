@@ -272,7 +272,7 @@ impl Driver<'_> {
         }
         if !flights.is_empty() {
             let env = &self.cfg.teacher.env;
-            let track = sim::Track::builtin(&env.track).map_err(|err| CoordinatorError::Config {
+            let track = env.resolve_track().map_err(|err| CoordinatorError::Config {
                 key: "teacher.env.track".into(),
                 reason: err.to_string(),
             })?;

@@ -272,9 +272,9 @@ fn new_learner(cfg: &TeacherConfig, device: &Device) -> Result<PpoLearner, Learn
     Ok(learner)
 }
 
-/// Train a teacher on the builtin track `cfg.env.track` until `cfg.total_steps` env steps.
+/// Train a teacher on the track `cfg.env` names (or carries) until `cfg.total_steps` env steps.
 pub fn train(cfg: &TeacherConfig, opts: TrainOptions<'_>) -> Result<TeacherOutcome, LearnerError> {
-    train_on(cfg, Track::builtin(&cfg.env.track)?, opts)
+    train_on(cfg, cfg.env.resolve_track()?, opts)
 }
 
 /// [`train`] on `track` (a track file's, say; `cfg.env.track` is then only its name).

@@ -20,7 +20,7 @@ use crate::observation::{FrameHistory, TEACHER_OBS_DIM, teacher_observation};
 use crate::randomization::RandomizationConfig;
 use crate::reward::{self, RewardConfig, RewardInputs, RewardTerms};
 use crate::rng::Rng;
-use crate::track::{SegmentEvent, Track};
+use crate::track::{SegmentEvent, Track, TrackSpec};
 use crate::vehicle::{Vehicle, VehicleParams};
 
 /// Perturbations applied at evaluation time only (paper Table 3).
@@ -39,9 +39,13 @@ pub struct Disturbances {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EnvConfig {
-    /// builtin track name (see [`Track::BUILTIN`]); a track file is resolved at the edge and handed to
-    /// [`crate::VecEnv::with_track`]
+    /// the track's name: a builtin (see [`Track::BUILTIN`]) unless `track_spec` carries the track
     pub track: String,
+    /// The track itself, for one that is not builtin: a track file read at the edge is carried in the
+    /// config so that every process given it (the learner, the coordinator, stateless actors, a
+    /// resumed run) flies the same gates without the file. Its name must be `track`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub track_spec: Option<TrackSpec>,
     pub vehicle: VehicleParams,
     pub aero: AeroModel,
     pub camera: CameraConfig,
@@ -79,6 +83,7 @@ impl Default for EnvConfig {
     fn default() -> Self {
         Self {
             track: "splits".into(),
+            track_spec: None,
             vehicle: VehicleParams::default(),
             aero: AeroModel::Nominal,
             camera: CameraConfig::default(),
@@ -119,10 +124,28 @@ impl EnvConfig {
         self.history * self.corner_dim()
     }
 
+    /// The track this config flies: the one it carries, else the builtin it names.
+    pub fn resolve_track(&self) -> Result<Track, SimError> {
+        match &self.track_spec {
+            Some(spec) if spec.name != self.track => Err(SimError::Invalid {
+                key: "env.track".into(),
+                reason: format!(
+                    "names `{}`, but the track the config carries is `{}`",
+                    self.track, spec.name
+                ),
+            }),
+            Some(spec) => Track::from_spec(spec),
+            None => Track::builtin(&self.track),
+        }
+    }
+
     pub fn validate(&self) -> Result<(), SimError> {
         let check = |ok: bool, key: &str, reason: &str| {
             if ok { Ok(()) } else { Err(SimError::Invalid { key: key.into(), reason: reason.into() }) }
         };
+        if self.track_spec.is_some() {
+            self.resolve_track()?;
+        }
         self.vehicle.validate()?;
         // the reward names its keys from its own table; here they sit under `env`
         self.reward.validate().map_err(|e| match e {
@@ -653,6 +676,29 @@ mod tests {
             Err(SimError::Invalid { key, .. }) => assert_eq!(key, "env.reward.gate_offset"),
             other => panic!("expected a config error, got {other:?}"),
         }
+    }
+
+    /// A config carrying a track that is not builtin keeps it through TOML (how a run directory and
+    /// the actors' assignment hold it) and flies it; a name that is not the carried track's is refused.
+    #[test]
+    fn a_carried_track_survives_toml_and_must_match_the_name() {
+        let mut spec = Track::builtin("figure8").unwrap().to_spec();
+        spec.name = "my-eight".into();
+        spec.gates[0].position[2] += 0.5;
+        let cfg =
+            EnvConfig { track: "my-eight".into(), track_spec: Some(spec.clone()), ..EnvConfig::default() };
+        cfg.validate().unwrap();
+        let back: EnvConfig = toml::from_str(&toml::to_string(&cfg).unwrap()).unwrap();
+        assert_eq!(back, cfg);
+        let track = back.resolve_track().unwrap();
+        assert_eq!((track.name.as_str(), track.gates.len()), ("my-eight", 6));
+        assert_eq!(track.gates[0].center.z, Track::builtin("figure8").unwrap().gates[0].center.z + 0.5);
+        let renamed = EnvConfig { track: "figure8".into(), ..cfg };
+        match renamed.validate() {
+            Err(SimError::Invalid { key, .. }) => assert_eq!(key, "env.track"),
+            other => panic!("expected a config error, got {other:?}"),
+        }
+        assert!(EnvConfig::default().resolve_track().is_ok_and(|t| t.name == "splits"));
     }
 
     #[test]

@@ -300,6 +300,13 @@ pub struct TrackSpec {
     pub gates: Vec<GateSpec>,
 }
 
+impl TrackSpec {
+    /// Parses a track file (not yet validated: [`Track::from_spec`] does that). Errors name the key.
+    pub fn from_toml_str(s: &str) -> Result<TrackSpec, SimError> {
+        toml::from_str(s).map_err(|e| crate::toml_key::parse_error(s, e, "track"))
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BoxSpec {
@@ -346,8 +353,7 @@ impl Track {
 
     /// Parses and validates a track file. Errors name the offending key, e.g. `track.gates[2].yaw_deg`.
     pub fn from_toml_str(s: &str) -> Result<Track, SimError> {
-        let spec: TrackSpec = toml::from_str(s).map_err(|e| crate::toml_key::parse_error(s, e, "track"))?;
-        Track::from_spec(&spec)
+        Track::from_spec(&TrackSpec::from_toml_str(s)?)
     }
 
     /// One of the tracks shipped in `configs/tracks/` (compiled in). Case-insensitive.

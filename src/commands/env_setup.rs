@@ -1,9 +1,9 @@
 //! Builds the environment config and track from files and flags (the only place that reads them).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use learner::LearnerError;
-use sim::{AeroCoeffs, AeroModel, EnvConfig, Track, VehicleParams};
+use sim::{AeroCoeffs, AeroModel, EnvConfig, Track, TrackSpec, VehicleParams};
 
 use crate::cli::{EnvArgs, SimMode};
 use crate::config_error::ConfigError;
@@ -29,33 +29,25 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, prefix: &str) -> R
     toml::from_str(text).map_err(|e| ConfigError::from(sim::toml_parse_error(text, e, prefix)))
 }
 
-/// A builtin track name, or a path to a track TOML file.
-pub fn resolve_track(name_or_path: &str) -> Result<Track, ConfigError> {
-    Ok(resolve_track_source(name_or_path)?.0)
-}
-
-/// [`resolve_track`], with the text of the track file it read (`None` for a builtin track).
-pub fn resolve_track_source(name_or_path: &str) -> Result<(Track, Option<String>), ConfigError> {
-    let path = Path::new(name_or_path);
-    if name_or_path.ends_with(".toml") || path.exists() {
-        let text = read(path, "track")?;
-        Ok((Track::from_toml_str(&text)?, Some(text)))
-    } else {
-        Ok((Track::builtin(name_or_path)?, None))
+/// The track `env.track` names: a builtin, a path to a track TOML file, or the track `env` already
+/// carries. A file's track is put into `env` (`track_spec`, with `track` its name), so the config
+/// alone defines the gates from then on: in a run directory's `config.toml` (for `--resume` and
+/// `eval --run`) and on the wire to the learner, the coordinator and stateless actors.
+pub fn embed_track(env: &mut EnvConfig) -> Result<Track, ConfigError> {
+    if env.track_spec.as_ref().is_some_and(|s| s.name == env.track) {
+        return Ok(env.resolve_track()?);
     }
-}
-
-/// Where a pipeline run directory keeps the track file it flew (absent for a builtin track): its
-/// `config.toml` names the track, and `--resume` and `eval --run` need the file itself.
-pub fn run_track_file(run_dir: &Path) -> PathBuf {
-    run_dir.join("track.toml")
-}
-
-/// The track a run directory flew: the copy it keeps of a track file, or else `named` (its
-/// config's track name).
-pub fn run_track(run_dir: &Path, named: &str) -> String {
-    let kept = run_track_file(run_dir);
-    if kept.is_file() { kept.display().to_string() } else { named.to_owned() }
+    let path = Path::new(&env.track);
+    if env.track.ends_with(".toml") || path.exists() {
+        let spec = TrackSpec::from_toml_str(&read(path, "track")?)?;
+        let track = Track::from_spec(&spec)?;
+        env.track = spec.name.clone();
+        env.track_spec = Some(spec);
+        Ok(track)
+    } else {
+        env.track_spec = None;
+        Ok(Track::builtin(&env.track)?)
+    }
 }
 
 pub fn resolve_env(args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {
@@ -63,16 +55,11 @@ pub fn resolve_env(args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {
         Some(p) => parse_toml::<EnvConfig>(&read(p, "env_config")?, "env")?,
         None => EnvConfig::default(),
     };
-    with_env_flags(cfg, args, "splits")
+    with_env_flags(cfg, args)
 }
 
-/// `cfg` with `args`' `--vehicle` and `--mode` applied, on `--track`, or else on `default_track`
-/// (a name or a path).
-pub fn with_env_flags(
-    mut cfg: EnvConfig,
-    args: &EnvArgs,
-    default_track: &str,
-) -> Result<(EnvConfig, Track), ConfigError> {
+/// `cfg` with `args`' `--vehicle` and `--mode` applied, on `--track` or else on `cfg`'s own track.
+pub fn with_env_flags(mut cfg: EnvConfig, args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {
     if let Some(p) = &args.vehicle {
         let text = read(p, "vehicle")?;
         cfg.vehicle = parse_toml::<VehicleParams>(&text, "vehicle")?;
@@ -82,8 +69,10 @@ pub fn with_env_flags(
         Some(SimMode::Realistic) => cfg.aero = AeroModel::Realistic(AeroCoeffs::default()),
         None => {}
     }
-    let track = resolve_track(args.track.as_deref().unwrap_or(default_track))?;
-    cfg.track = track.name.clone();
+    if let Some(t) = &args.track {
+        cfg.track = t.clone();
+    }
+    let track = embed_track(&mut cfg)?;
     cfg.validate()?;
     Ok((cfg, track))
 }

@@ -16,7 +16,7 @@ use crate::cli::{EvalArgs, PilotKind};
 use crate::commands::pipeline::ObsArg;
 use crate::config_error::ConfigError;
 
-use super::env_setup::{config_error, read, resolve_env, run_track, with_env_flags};
+use super::env_setup::{config_error, read, resolve_env, with_env_flags};
 use super::pipeline::parse_pipeline;
 
 /// What `policy` is fed: the state for an MLP (a teacher); for a TCN student the H frames of
@@ -109,7 +109,7 @@ struct StudentSetup {
 fn run_setup(dir: &Path, a: &EvalArgs) -> anyhow::Result<(EnvConfig, Track, StudentSetup)> {
     let cfg = parse_pipeline(&read(&dir.join("config.toml"), "eval.run")?)?;
     cfg.validate().map_err(config_error)?;
-    let (env, track) = with_env_flags(cfg.env.clone(), &a.env, &run_track(dir, &cfg.env.track))?;
+    let (env, track) = with_env_flags(cfg.env.clone(), &a.env)?;
     let encoder = a
         .encoder
         .clone()

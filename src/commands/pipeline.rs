@@ -19,7 +19,7 @@ use sim::{AeroCoeffs, AeroModel, EnvConfig, VehicleParams};
 use crate::cli::SimMode;
 use crate::config_error::ConfigError;
 
-use super::env_setup::{config_error, parse_toml, read, resolve_track_source, run_track, run_track_file};
+use super::env_setup::{config_error, embed_track, parse_toml, read};
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
@@ -209,9 +209,8 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
         cfg.method = method;
     }
     if let Some(p) = &a.env_config {
-        let track = cfg.env.track.clone();
-        cfg.env = parse_toml::<EnvConfig>(&read(p, "env_config")?, "env")?;
-        cfg.env.track = track;
+        let env = parse_toml::<EnvConfig>(&read(p, "env_config")?, "env")?;
+        cfg.env = EnvConfig { track: cfg.env.track.clone(), track_spec: cfg.env.track_spec.take(), ..env };
     }
     if let Some(p) = &a.vehicle {
         cfg.env.vehicle = parse_toml::<VehicleParams>(&read(p, "vehicle")?, "vehicle")?;
@@ -322,6 +321,9 @@ fn progress(l: &MetricsLine) {
 
 pub fn run(a: PipelineArgs) -> anyhow::Result<()> {
     let mut cfg = build_config(&a)?;
+    // A new run carries a track file's gates in its config (and names its default directory after
+    // the track); a resumed one reads them back from the config it saved.
+    let fresh_track = if a.resume { None } else { Some(embed_track(&mut cfg.env)?) };
     let default_out = || {
         let preset = if a.config.is_some() {
             "custom"
@@ -342,11 +344,10 @@ pub fn run(a: PipelineArgs) -> anyhow::Result<()> {
         }
         cfg = parse_pipeline(&read(&saved, "config")?)?;
     }
-    // a resumed run on a track file reads the copy its directory keeps; a new one writes it
-    let source = if a.resume { run_track(&out, &cfg.env.track) } else { cfg.env.track.clone() };
-    let (track, track_text) = resolve_track_source(&source)?;
-    let copy_track = track_text.filter(|_| !a.resume && !out.join("config.toml").exists());
-    cfg.env.track = track.name.clone();
+    let track = match fresh_track {
+        Some(t) => t,
+        None => embed_track(&mut cfg.env)?,
+    };
     cfg.resolve();
     cfg.env.validate().map_err(ConfigError::from)?;
     cfg.validate().map_err(config_error)?;
@@ -363,11 +364,6 @@ pub fn run(a: PipelineArgs) -> anyhow::Result<()> {
         cfg.seed,
         out.display()
     );
-    if let Some(text) = copy_track {
-        let kept = run_track_file(&out);
-        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-        std::fs::write(&kept, text).with_context(|| format!("writing {}", kept.display()))?;
-    }
     let started = std::time::Instant::now();
     let mut cb = |l: &MetricsLine| {
         if !a.quiet {

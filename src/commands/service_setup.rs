@@ -8,16 +8,24 @@ use anyhow::Context;
 use coordinator::{CoordinatorError, RunConfig};
 use transport::{AuthToken, ClientConfig, ClientTls, ServerTls};
 
+use super::env_setup::embed_track;
 use crate::config_error::ConfigError;
 
-/// Reads and validates a run config; every problem is a [`ConfigError`] naming its key.
+/// Reads and validates a run config; every problem is a [`ConfigError`] naming its key. A track file
+/// named by `teacher.env.track` is read here and carried in the config (see [`embed_track`]), which
+/// is how it reaches the actors.
 pub fn load_run_config(path: &Path) -> anyhow::Result<RunConfig> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| ConfigError::new("config", format!("cannot read {}: {e}", path.display())))?;
-    RunConfig::from_toml(&text).map_err(|e| match e {
-        CoordinatorError::Config { key, reason } => ConfigError::new(key, reason).into(),
+    let mut cfg = RunConfig::from_toml(&text).map_err(|e| match e {
+        CoordinatorError::Config { key, reason } => anyhow::Error::from(ConfigError::new(key, reason)),
         other => anyhow::Error::from(other),
-    })
+    })?;
+    embed_track(&mut cfg.teacher.env).map_err(|e| ConfigError {
+        key: Some(format!("teacher.env.{}", e.key.as_deref().unwrap_or("track").trim_start_matches("env."))),
+        message: e.message,
+    })?;
+    Ok(cfg)
 }
 
 /// `--token`, else `BOOTFLY_TOKEN`.

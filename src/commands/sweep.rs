@@ -22,7 +22,7 @@ use learner::pipeline::{Method, PipelineConfig, RunOptions, run_pipeline};
 use learner::teacher::{TrainOptions, train};
 use policy::burn::tensor::Device;
 
-use super::env_setup::{config_error, resolve_track};
+use super::env_setup::{config_error, embed_track};
 use super::pipeline::Preset;
 use crate::config_error::ConfigError;
 
@@ -267,8 +267,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(|m| ConfigError::new("budget", m))?;
     let mut base = base_config(&a)?;
-    let track = resolve_track(&base.env.track)?;
-    base.env.track = track.name.clone();
+    let track = embed_track(&mut base.env)?;
     base.resolve();
     base.env.validate().map_err(ConfigError::from)?;
     // Every fraction's config is checked before anything trains.

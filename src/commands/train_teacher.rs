@@ -9,11 +9,11 @@ use clap::Args;
 use learner::teacher::{IterationReport, TeacherConfig, TrainOptions, train};
 use policy::burn::tensor::Device;
 
-use super::env_setup::{config_error, parse_toml, read};
+use super::env_setup::{config_error, embed_track, parse_toml, read};
 
 #[derive(Args, Debug)]
 pub struct TeacherArgs {
-    /// builtin track (splits, figure8, kidney)
+    /// builtin track (splits, figure8, kidney) or a path to a track TOML file
     #[arg(long)]
     pub track: Option<String>,
     /// teacher config TOML (learner::TeacherConfig); the flags override it
@@ -46,6 +46,7 @@ pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
     if let Some(t) = &a.track {
         cfg.env.track = t.clone();
     }
+    embed_track(&mut cfg.env)?;
     cfg.total_steps = a.steps.unwrap_or(cfg.total_steps);
     cfg.seed = a.seed.unwrap_or(cfg.seed);
     if let Some(p) = a.init_policy {

@@ -18,7 +18,7 @@ use policy::burn::tensor::Device;
 use policy::{ActorConfig, Policy};
 use proto::v1::{LearnerProgress, PhaseProgress};
 use proto::{ObsMode, Phase, v1};
-use sim::{EnvConfig, TEACHER_OBS_DIM, Track};
+use sim::{EnvConfig, TEACHER_OBS_DIM};
 use tokio::net::TcpListener;
 use tokio::sync::{Notify, mpsc};
 use transport::AuthToken;
@@ -304,7 +304,7 @@ fn il_phase(
         let progress = w.progress.clone();
         let mut forward = |line: &MetricsLine| progress.push_metrics(to_record(line, v1::Phase::Il));
         let mut metrics = MetricsSink::new(Some(&metrics_path), Some(&mut forward))?;
-        let track = Track::builtin(&env.track)?;
+        let track = env.resolve_track()?;
         let expert = Expert::Learned(Box::new(teacher.clone()));
         let mut rounds = GrpcRounds {
             sink: w.sink.clone(),

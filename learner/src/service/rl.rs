@@ -18,7 +18,7 @@ use policy::{ActorConfig, Policy};
 use proto::v1::{IterationMetrics, LearnerProgress};
 use proto::{CriticInput, ObsMode, Phase};
 use serde::{Deserialize, Serialize};
-use sim::{EnvConfig, TEACHER_OBS_DIM, Track};
+use sim::{EnvConfig, TEACHER_OBS_DIM};
 use tokio::sync::mpsc;
 use transport::ingest::VersionCell;
 
@@ -100,7 +100,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
     let cfg = ph.cfg;
     fs::create_dir_all(&ph.dir).map_err(|e| io_err(&ph.dir, e))?;
     let state_path = ph.dir.join("checkpoint").join("service.json");
-    let track = Track::builtin(&ph.env.track)?;
+    let track = ph.env.resolve_track()?;
     let (mut learner, mut st) = if state_path.is_file() {
         let mut st = read_state(&state_path)?;
         st.restarts += 1;
