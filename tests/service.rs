@@ -227,6 +227,20 @@ fn a_non_loopback_bind_without_a_token_is_refused() {
 
 /// A tiny teacher → DAgger → ours plan of the default corner student, 2048 samples per phase:
 /// the point is the plumbing, not the skill.
+/// `bootfly train --config cfg --actors 2` into `run`, which must succeed within `secs`: its
+/// stdout + stderr and the coordinator's log.
+fn train_with_two_actors(cfg: &Path, run: &Path, secs: u64) -> (String, String) {
+    let args =
+        ["train", "--config", cfg.to_str().unwrap(), "--actors", "2", "--run-dir", run.to_str().unwrap()];
+    let mut c = Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let status = wait_exit(&mut c, Duration::from_secs(secs), "bootfly train");
+    let out = c.wait_with_output().unwrap();
+    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let log = strip_ansi(&log_of(&run.join("coordinator.log")));
+    assert!(status.success(), "{text}\n{log}");
+    (text, log)
+}
+
 fn three_phase_config(dir: &Path) -> PathBuf {
     let cfg = tiny_config(dir, 2048);
     let text = std::fs::read_to_string(&cfg)
@@ -267,15 +281,7 @@ fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
     let dir = temp_dir("three-phase");
     let cfg = three_phase_config(&dir);
     let run = dir.join("run");
-    let args =
-        ["train", "--config", cfg.to_str().unwrap(), "--actors", "2", "--run-dir", run.to_str().unwrap()];
-    let mut c = Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-    let _kill = Kill(vec![]);
-    let status = wait_exit(&mut c, Duration::from_secs(240), "bootfly train");
-    let out = c.wait_with_output().unwrap();
-    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    let log = strip_ansi(&log_of(&run.join("coordinator.log")));
-    assert!(status.success(), "{text}\n{log}");
+    let (text, log) = train_with_two_actors(&cfg, &run, 240);
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
@@ -361,14 +367,7 @@ fn a_plan_on_a_track_file_flies_that_track_in_every_process() {
     assert_ne!(on_file, text);
     std::fs::write(&cfg, on_file).unwrap();
     let run = dir.join("run");
-    let args =
-        ["train", "--config", cfg.to_str().unwrap(), "--actors", "2", "--run-dir", run.to_str().unwrap()];
-    let mut c = Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-    let status = wait_exit(&mut c, Duration::from_secs(240), "bootfly train");
-    let out = c.wait_with_output().unwrap();
-    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    let log = strip_ansi(&log_of(&run.join("coordinator.log")));
-    assert!(status.success(), "{text}\n{log}");
+    let (_, log) = train_with_two_actors(&cfg, &run, 240);
     assert!(log.contains("run finished: 6144/6144 samples"), "{log}");
     let bytes = std::fs::read(run.join("run.mcap")).unwrap();
     let mut gates = std::collections::BTreeSet::new();
@@ -415,14 +414,7 @@ fn a_pixel_plan_streams_embeddings_from_the_actors() {
         + &toml::to_string(&Student { student }).unwrap();
     std::fs::write(&cfg, text).unwrap();
     let run = dir.join("run");
-    let args =
-        ["train", "--config", cfg.to_str().unwrap(), "--actors", "2", "--run-dir", run.to_str().unwrap()];
-    let mut c = Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-    let status = wait_exit(&mut c, Duration::from_secs(300), "bootfly train");
-    let out = c.wait_with_output().unwrap();
-    let text = format!("{}\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    let log = strip_ansi(&log_of(&run.join("coordinator.log")));
-    assert!(status.success(), "{text}\n{log}");
+    let (_, log) = train_with_two_actors(&cfg, &run, 300);
     assert!(log.contains("run finished: 6144/6144 samples"), "{log}");
     for phase in ["il", "rl"] {
         assert!(log.contains(&format!("phase done phase=\"{phase}\"")), "{log}");
