@@ -102,6 +102,18 @@ fn eval_flies_the_randomised_teacher_in_the_realistic_mode_and_on_randomised_veh
     assert!(mge(&randomized).is_some() && mge(&randomized) != mge(&plain), "{randomized}\n{plain}");
 }
 
+/// The shipped Figure 8 teacher fine-tuned in the realistic mode flies it (its predecessor,
+/// `teacher-figure8.bin`, crashes there).
+#[test]
+fn eval_flies_the_realistic_figure8_teacher_in_the_realistic_mode() {
+    let teacher = concat!(env!("CARGO_MANIFEST_DIR"), "/artifacts/teacher-figure8-realistic.bin");
+    let args = ["eval", "--policy", teacher, "--track", "figure8", "--mode", "realistic", "--trials", "4"];
+    let out = bootfly(&[&args[..], &["--max-laps", "1"]].concat());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.lines().any(|l| l.starts_with("SR") && l.contains("100.0%")), "{stdout}");
+}
+
 #[test]
 fn malformed_track_file_exits_64_naming_the_key() {
     let dir = std::env::temp_dir().join(format!("bootfly-cli-{}", std::process::id()));
