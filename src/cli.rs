@@ -102,7 +102,7 @@ pub struct EvalArgs {
     pub policy: Option<PathBuf>,
     /// a `bootfly pipeline` run directory: fly its student (`student.bin` unless `--policy`) with
     /// the observation, filter and environment of its `config.toml` (`--track`, `--mode` and
-    /// `--vehicle` still apply; a run on a track file flies the copy its directory keeps) and,
+    /// `--vehicle` still apply; a run on a track file flies the track its config carries) and,
     /// for pixels, its encoder — instead of retyping them as flags
     #[arg(long, conflicts_with_all = ["pilot", "obs", "env_config", "filter_position", "filter_fill", "filter_no_gyro"])]
     pub run: Option<PathBuf>,
