@@ -3,6 +3,8 @@
 
 mod support;
 
+use std::process::Command;
+
 use support::{bootfly, temp_dir, tiny_pipeline_config};
 
 fn tiny_toml() -> String {
@@ -237,33 +239,46 @@ fn eval_run_flies_the_student_with_the_runs_filter() {
 }
 
 /// A run on a track file carries the track in its `config.toml`: the run resumes and its student
-/// evaluates with `eval --run` after the original file is gone.
+/// evaluates with `eval --run` after the original file is gone. Its default directory is named
+/// after the track, and `--resume` finds it there.
 #[test]
 fn a_run_on_a_track_file_carries_the_track_in_its_config_for_resume_and_eval() {
     let dir = temp_dir("cli-pipe-track-file");
     let kidney = std::fs::read_to_string("configs/tracks/kidney.toml").unwrap();
     let renamed = kidney.replacen("name = \"kidney\"", "name = \"my-kidney\"", 1);
     assert_ne!(renamed, kidney, "the shipped file names its track");
-    let track = dir.join("my-kidney.toml");
-    std::fs::write(&track, &renamed).unwrap();
-    let cfg = dir.join("tiny.toml");
-    std::fs::write(&cfg, tiny_toml()).unwrap();
-    let out_dir = dir.join("run");
-    let (c, o, t) = (cfg.to_str().unwrap(), out_dir.to_str().unwrap(), track.to_str().unwrap());
-    let out =
-        bootfly(&["pipeline", "--config", c, "--method", "dagger", "--track", t, "--out", o, "--quiet"]);
+    std::fs::write(dir.join("my-kidney.toml"), &renamed).unwrap();
+    std::fs::write(dir.join("tiny.toml"), tiny_toml()).unwrap();
+    // from `dir`, with relative paths and the default run directory
+    let in_dir = |args: &[&str]| Command::new(support::BIN).args(args).current_dir(&dir).output().unwrap();
+    let args =
+        ["pipeline", "--config", "tiny.toml", "--method", "dagger", "--track", "my-kidney.toml", "--quiet"];
+    let out = in_dir(&args);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out_dir = dir.join("runs/my-kidney-dagger-custom-s1");
     let saved: toml::Value =
         toml::from_str(&std::fs::read_to_string(out_dir.join("config.toml")).unwrap()).unwrap();
     assert_eq!(saved["env"]["track"].as_str(), Some("my-kidney"));
     let spec: sim::TrackSpec = saved["env"]["track_spec"].clone().try_into().unwrap();
     assert_eq!(spec, sim::TrackSpec::from_toml_str(&renamed).unwrap());
+    let again = in_dir(&[&args[..], &["--resume"]].concat());
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
     // The run no longer needs the file.
-    std::fs::remove_file(&track).unwrap();
+    std::fs::remove_file(dir.join("my-kidney.toml")).unwrap();
+    let o = out_dir.to_str().unwrap();
     let ev = bootfly(&["eval", "--run", o, "--trials", "1", "--max-steps", "20"]);
     let ev_out = String::from_utf8_lossy(&ev.stdout);
     assert!(ev.status.success(), "{ev_out}\n{}", String::from_utf8_lossy(&ev.stderr));
     assert!(ev_out.contains("track     my-kidney ("), "{ev_out}");
     let again = bootfly(&["pipeline", "--out", o, "--resume", "--quiet"]);
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    // A config whose carried track is not the one it names is refused, naming the key.
+    let text = std::fs::read_to_string(out_dir.join("config.toml")).unwrap();
+    let mismatched = text.replacen("track = \"my-kidney\"", "track = \"kidney\"", 1);
+    assert_ne!(mismatched, text);
+    std::fs::write(dir.join("mismatched.toml"), mismatched).unwrap();
+    let bad = in_dir(&["pipeline", "--config", "mismatched.toml", "--out", "bad", "--quiet"]);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(64), "{stderr}");
+    assert!(stderr.contains("key `env.track`"), "{stderr}");
 }

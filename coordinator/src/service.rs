@@ -39,7 +39,8 @@ impl CoordinatorService {
     pub fn new(cfg: RunConfig, learner_addr: String, initial: RunStatus) -> Self {
         let first = crate::config::first_phase(&cfg);
         let lease = Duration::from_millis(u64::from(cfg.service.lease_ms));
-        let env_toml = toml::to_string(&cfg.teacher.env).unwrap_or_default();
+        // plain data with string keys: serialising it cannot fail (sim's round-trip test covers it)
+        let env_toml = toml::to_string(&cfg.teacher.env).expect("an EnvConfig serialises to TOML");
         // `RunConfig::validate` read it already; an artifact gone since reaches actors empty and
         // they refuse the assignment, naming the field.
         let encoder = cfg.plan.encoder.as_ref().and_then(|p| std::fs::read(p).ok()).unwrap_or_default();

@@ -29,25 +29,28 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(text: &str, prefix: &str) -> R
     toml::from_str(text).map_err(|e| ConfigError::from(sim::toml_parse_error(text, e, prefix)))
 }
 
-/// The track `env.track` names: a builtin, a path to a track TOML file, or the track `env` already
-/// carries. A file's track is put into `env` (`track_spec`, with `track` its name), so the config
-/// alone defines the gates from then on: in a run directory's `config.toml` (for `--resume` and
-/// `eval --run`) and on the wire to the learner, the coordinator and stateless actors.
+/// The track `env.track` names: the track `env` carries, a builtin, or a path to a track TOML file.
+/// A file's track is put into `env` (`track_spec`, with `track` its name), so the config alone
+/// defines the gates from then on: in a run directory's config (for `--resume` and `eval --run`) and
+/// on the wire to the learner, the coordinator and stateless actors. A carried track whose name is
+/// not `track` is refused, naming `env.track`.
 pub fn embed_track(env: &mut EnvConfig) -> Result<Track, ConfigError> {
-    if env.track_spec.as_ref().is_some_and(|s| s.name == env.track) {
+    let path = Path::new(&env.track);
+    if env.track_spec.is_some() || !(env.track.ends_with(".toml") || path.exists()) {
         return Ok(env.resolve_track()?);
     }
-    let path = Path::new(&env.track);
-    if env.track.ends_with(".toml") || path.exists() {
-        let spec = TrackSpec::from_toml_str(&read(path, "track")?)?;
-        let track = Track::from_spec(&spec)?;
-        env.track = spec.name.clone();
-        env.track_spec = Some(spec);
-        Ok(track)
-    } else {
-        env.track_spec = None;
-        Ok(Track::builtin(&env.track)?)
-    }
+    let spec = TrackSpec::from_toml_str(&read(path, "track")?)?;
+    let track = Track::from_spec(&spec)?;
+    env.track = spec.name.clone();
+    env.track_spec = Some(spec);
+    Ok(track)
+}
+
+/// `--track`: another track (a builtin name or a file's path) in place of whatever `env` names or
+/// carries; [`embed_track`] then resolves it.
+pub fn set_track(env: &mut EnvConfig, name_or_path: &str) {
+    env.track = name_or_path.to_owned();
+    env.track_spec = None;
 }
 
 pub fn resolve_env(args: &EnvArgs) -> Result<(EnvConfig, Track), ConfigError> {
@@ -70,7 +73,7 @@ pub fn with_env_flags(mut cfg: EnvConfig, args: &EnvArgs) -> Result<(EnvConfig, 
         None => {}
     }
     if let Some(t) = &args.track {
-        cfg.track = t.clone();
+        set_track(&mut cfg, t);
     }
     let track = embed_track(&mut cfg)?;
     cfg.validate()?;

@@ -19,7 +19,7 @@ use sim::{AeroCoeffs, AeroModel, EnvConfig, VehicleParams};
 use crate::cli::SimMode;
 use crate::config_error::ConfigError;
 
-use super::env_setup::{config_error, embed_track, parse_toml, read};
+use super::env_setup::{config_error, embed_track, parse_toml, read, set_track};
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
@@ -221,7 +221,7 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
         None => {}
     }
     if let Some(t) = &a.track {
-        cfg.env.track = t.clone();
+        set_track(&mut cfg.env, t);
     }
     if let Some(o) = a.obs {
         cfg.set_obs(o.into());
@@ -321,9 +321,10 @@ fn progress(l: &MetricsLine) {
 
 pub fn run(a: PipelineArgs) -> anyhow::Result<()> {
     let mut cfg = build_config(&a)?;
-    // A new run carries a track file's gates in its config (and names its default directory after
-    // the track); a resumed one reads them back from the config it saved.
-    let fresh_track = if a.resume { None } else { Some(embed_track(&mut cfg.env)?) };
+    // A new run carries a track file's gates in its config and names its default directory after
+    // the track; a resumed one reads them back from the config it saved (and needs the file only
+    // to find that directory without `--out`).
+    let fresh_track = if a.resume && a.out.is_some() { None } else { Some(embed_track(&mut cfg.env)?) };
     let default_out = || {
         let preset = if a.config.is_some() {
             "custom"
@@ -345,8 +346,8 @@ pub fn run(a: PipelineArgs) -> anyhow::Result<()> {
         cfg = parse_pipeline(&read(&saved, "config")?)?;
     }
     let track = match fresh_track {
-        Some(t) => t,
-        None => embed_track(&mut cfg.env)?,
+        Some(t) if !a.resume => t,
+        _ => embed_track(&mut cfg.env)?,
     };
     cfg.resolve();
     cfg.env.validate().map_err(ConfigError::from)?;

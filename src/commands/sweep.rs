@@ -22,7 +22,7 @@ use learner::pipeline::{Method, PipelineConfig, RunOptions, run_pipeline};
 use learner::teacher::{TrainOptions, train};
 use policy::burn::tensor::Device;
 
-use super::env_setup::{config_error, embed_track};
+use super::env_setup::{config_error, embed_track, set_track};
 use super::pipeline::Preset;
 use crate::config_error::ConfigError;
 
@@ -219,7 +219,7 @@ fn base_config(a: &SweepArgs) -> Result<PipelineConfig, ConfigError> {
         }
     };
     if let Some(t) = &a.track {
-        cfg.env.track = t.clone();
+        set_track(&mut cfg.env, t);
     }
     if let Some(s) = a.seed {
         cfg.seed = s;

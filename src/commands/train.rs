@@ -90,8 +90,10 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let stamp = SystemTime::now().duration_since(UNIX_EPOCH)?.as_secs();
     let dir = a.run_dir.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{}-{stamp}", cfg.plan.name)));
     std::fs::create_dir_all(&dir)?;
-    std::fs::copy(&config_path, dir.join("run.toml"))?;
-    let config = config_path.to_str().context("config path is not UTF-8")?;
+    // The children read the resolved config (a track file's gates in it), not the file again.
+    let resolved = dir.join("run.toml");
+    std::fs::write(&resolved, toml::to_string(&cfg)?)?;
+    let config = resolved.to_str().context("run directory path is not UTF-8")?;
     let d = |p: &str| dir.join(p).to_string_lossy().into_owned();
     let started = Instant::now();
     let mut kids = Children(Vec::new());

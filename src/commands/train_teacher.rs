@@ -9,7 +9,7 @@ use clap::Args;
 use learner::teacher::{IterationReport, TeacherConfig, TrainOptions, train};
 use policy::burn::tensor::Device;
 
-use super::env_setup::{config_error, embed_track, parse_toml, read};
+use super::env_setup::{config_error, embed_track, parse_toml, read, set_track};
 
 #[derive(Args, Debug)]
 pub struct TeacherArgs {
@@ -44,7 +44,7 @@ pub fn run(a: TeacherArgs) -> anyhow::Result<()> {
         None => TeacherConfig::default(),
     };
     if let Some(t) = &a.track {
-        cfg.env.track = t.clone();
+        set_track(&mut cfg.env, t);
     }
     embed_track(&mut cfg.env)?;
     cfg.total_steps = a.steps.unwrap_or(cfg.total_steps);
