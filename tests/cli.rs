@@ -206,6 +206,26 @@ fn shipped_run_configs_load() {
     }
 }
 
+/// The shipped realistic-mode student recipe resolves to a gyro-free filter student trained in the
+/// realistic mode, with the realistic aerodynamics in its filter, from the shipped teacher trained
+/// there.
+#[test]
+fn the_realistic_student_config_imitates_the_realistic_teacher_in_the_realistic_mode() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/student-splits-realistic.toml");
+    let out = bootfly(&["pipeline", "--config", path, "--print-config"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let cfg: learner::pipeline::PipelineConfig = toml::from_str(&text).unwrap();
+    let realistic = sim::AeroModel::Realistic(sim::AeroCoeffs::default());
+    assert_eq!((cfg.env.aero, cfg.filter.aero), (realistic, realistic));
+    assert_eq!(cfg.filter.rates, sim::RateSource::Model);
+    assert!(cfg.filter.fill_missing);
+    assert_eq!(cfg.il.total_steps, 1_000_000);
+    let teacher = cfg.teacher.path.unwrap();
+    assert_eq!(teacher, std::path::Path::new("artifacts/teacher-splits-realistic.bin"));
+    assert!(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(teacher).is_file());
+}
+
 /// The gRPC twin of the `paper` preset (`configs/paper-splits-ours.toml`) imitates and fine-tunes
 /// with the preset's settings, so the two paths' numbers compare.
 #[test]

@@ -540,17 +540,21 @@ mod tests {
         assert_eq!(cfg.action_noise, ActionNoise { std: 0.1, tau: 0.05 });
     }
 
-    /// The shipped Figure 8 stage is the same recipe in the realistic mode itself, with its default
-    /// coefficients.
+    /// The shipped realistic-mode stages (Figure 8's and SplitS's) are one recipe in the realistic
+    /// mode itself, with its default coefficients, from each track's earlier teacher.
     #[test]
-    fn the_realistic_figure8_config_fine_tunes_in_the_realistic_mode_on_randomised_vehicles() {
-        let cfg: TeacherConfig =
-            toml::from_str(include_str!("../../configs/teacher-figure8-realistic.toml")).unwrap();
-        cfg.validate().unwrap();
-        assert_eq!(cfg.init_policy.as_deref(), Some(std::path::Path::new("artifacts/teacher-figure8.bin")));
-        assert_eq!(cfg.env.aero, sim::AeroModel::Realistic(sim::AeroCoeffs::default()));
-        let r = cfg.env.randomization;
-        assert!(r.enabled);
-        assert_eq!((r.mass, r.thrust_map, r.drag), (0.1, 0.2, 0.5));
+    fn the_realistic_configs_fine_tune_in_the_realistic_mode_on_randomised_vehicles() {
+        for (text, init) in [
+            (include_str!("../../configs/teacher-figure8-realistic.toml"), "artifacts/teacher-figure8.bin"),
+            (include_str!("../../configs/teacher-splits-realistic.toml"), "artifacts/teacher-splits-robust.bin"),
+        ] {
+            let cfg: TeacherConfig = toml::from_str(text).unwrap();
+            cfg.validate().unwrap();
+            assert_eq!(cfg.init_policy.as_deref(), Some(std::path::Path::new(init)));
+            assert_eq!(cfg.env.aero, sim::AeroModel::Realistic(sim::AeroCoeffs::default()));
+            let r = cfg.env.randomization;
+            assert!(r.enabled);
+            assert_eq!((r.mass, r.thrust_map, r.drag), (0.1, 0.2, 0.5));
+        }
     }
 }
