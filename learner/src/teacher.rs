@@ -546,7 +546,10 @@ mod tests {
     fn the_realistic_configs_fine_tune_in_the_realistic_mode_on_randomised_vehicles() {
         for (text, init) in [
             (include_str!("../../configs/teacher-figure8-realistic.toml"), "artifacts/teacher-figure8.bin"),
-            (include_str!("../../configs/teacher-splits-realistic.toml"), "artifacts/teacher-splits-robust.bin"),
+            (
+                include_str!("../../configs/teacher-splits-realistic.toml"),
+                "artifacts/teacher-splits-robust.bin",
+            ),
         ] {
             let cfg: TeacherConfig = toml::from_str(text).unwrap();
             cfg.validate().unwrap();
