@@ -116,6 +116,17 @@ impl BatchSink for LearnerSink {
             return Err(SinkRejection::Unavailable("the learner is between phases".into()));
         };
         self.check(active, &batch)?;
+        if active.ledger.done() {
+            return Err(SinkRejection::Unavailable("the phase budget is reached".into()));
+        }
+        // The queue slot first, the claim after: this future is dropped mid-await when the
+        // sender's stream dies (an actor killed while the queue is full). A claim made before
+        // that await would count columns the trainer never receives, and it would wait for
+        // them forever. From the claim on nothing awaits.
+        let Ok(slot) = active.tx.reserve().await else {
+            // the trainer is gone; nothing it did not train on is reported as accepted
+            return Err(SinkRejection::Unavailable("the learner has stopped taking batches".into()));
+        };
         let Some((envs, steps)) = active.ledger.claim(batch.envs) else {
             return Err(SinkRejection::Unavailable("the phase budget is reached".into()));
         };
@@ -125,11 +136,52 @@ impl BatchSink for LearnerSink {
         } else {
             Piece::Rollout(to_rollout(&batch, cut))
         };
-        if active.tx.send(piece).await.is_err() {
-            // Claimed but not delivered: the trainer is gone, and nothing it did not train on is
-            // reported as accepted.
-            return Err(SinkRejection::Unavailable("the learner has stopped taking batches".into()));
-        }
+        slot.send(piece);
         Ok(Accepted { samples: (envs * steps) as u64 })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::future::Future;
+    use std::pin::pin;
+    use std::task::{Context, Poll, Waker};
+
+    use super::*;
+
+    /// A batch whose accept is dropped while it waits for a full queue (its actor died) claims
+    /// nothing: the next batch fills the iteration and the trainer gets whole iterations.
+    #[test]
+    fn an_accept_dropped_while_the_queue_is_full_claims_nothing() {
+        let batch = |seed| {
+            proto::fixtures::teacher_batch(4, 2, seed).validate(&proto::BatchLimits::default()).unwrap()
+        };
+        let b = batch(1);
+        let shape = BatchShape {
+            phase: b.tag.phase,
+            obs_mode: b.obs_mode,
+            obs_dim: b.obs_dim,
+            critic_input: b.critic_input,
+            action_dim: b.action_dim,
+            steps: b.steps,
+        };
+        let (tx, mut rx) = mpsc::channel(1);
+        // iterations of 4 columns (two batches), budget two iterations
+        let version = VersionCell::default();
+        version.set(b.tag.policy_version);
+        let sink = LearnerSink::new(shape, version, Ledger::new(32, 0, 4, 4), tx);
+        let mut cx = Context::from_waker(Waker::noop());
+        let mut poll_once = |b| match pin!(sink.accept(b)).poll(&mut cx) {
+            Poll::Ready(r) => Some(r.map(|a| a.samples)),
+            Poll::Pending => None,
+        };
+        assert_eq!(poll_once(batch(2)), Some(Ok(8)), "the queue has room for one piece");
+        assert_eq!(poll_once(batch(3)), None, "the queue is full: it waits, and is dropped");
+        assert!(rx.try_recv().is_ok());
+        for seed in 4..7 {
+            assert_eq!(poll_once(batch(seed)), Some(Ok(8)));
+            assert!(rx.try_recv().is_ok());
+        }
+        assert!(matches!(poll_once(batch(7)), Some(Err(SinkRejection::Unavailable(_)))), "budget met");
     }
 }
