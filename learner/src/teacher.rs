@@ -15,7 +15,7 @@ use std::time::Instant;
 use policy::burn::tensor::Device;
 use policy::{ActorConfig, Critic, CriticConfig, Policy};
 use serde::{Deserialize, Serialize};
-use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, ObsNoise, Rng, TEACHER_OBS_DIM, Track, VecEnv};
+use sim::{ActionNoise, EnvConfig, EvalConfig, EvalReport, ObsNoise, Rng, TEACHER_OBS_DIM, VecEnv};
 
 use crate::best::BestSoFar;
 use crate::checkpoint::write_dir_atomic;
@@ -273,17 +273,9 @@ fn new_learner(cfg: &TeacherConfig, device: &Device) -> Result<PpoLearner, Learn
 }
 
 /// Train a teacher on the track `cfg.env` names (or carries) until `cfg.total_steps` env steps.
-pub fn train(cfg: &TeacherConfig, opts: TrainOptions<'_>) -> Result<TeacherOutcome, LearnerError> {
-    train_on(cfg, cfg.env.resolve_track()?, opts)
-}
-
-/// [`train`] on `track` (a track file's, say; `cfg.env.track` is then only its name).
-pub fn train_on(
-    cfg: &TeacherConfig,
-    track: Track,
-    mut opts: TrainOptions<'_>,
-) -> Result<TeacherOutcome, LearnerError> {
+pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherOutcome, LearnerError> {
     cfg.validate()?;
+    let track = cfg.env.resolve_track()?;
     let mut env_cfg = cfg.env.clone();
     env_cfg.student_obs = false;
     env_cfg.action_noise = ActionNoise::default();

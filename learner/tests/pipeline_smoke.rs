@@ -8,7 +8,7 @@ use learner::metrics::{MetricsLine, read_metrics};
 use learner::pipeline::{Method, PipelineConfig, RunOptions, Stop, run_pipeline};
 use policy::burn::tensor::Device;
 use policy::{ActorConfig, DeterministicAction, NetConfig};
-use sim::{EvalConfig, Track};
+use sim::EvalConfig;
 
 fn tmp(name: &str) -> PathBuf {
     let p = std::env::temp_dir().join(format!("bootfly-pipe-{name}-{}", std::process::id()));
@@ -68,9 +68,7 @@ fn run(
     resume: bool,
     stop: Option<Stop>,
 ) -> learner::pipeline::PipelineOutcome {
-    let track = Track::builtin("splits").unwrap();
-    run_pipeline(cfg, &track, dir, RunOptions { device: Device::flex(), resume, on_metrics: None, stop })
-        .unwrap()
+    run_pipeline(cfg, dir, RunOptions { device: Device::flex(), resume, on_metrics: None, stop }).unwrap()
 }
 
 fn load_policy(path: PathBuf) -> policy::Policy {
@@ -170,10 +168,8 @@ fn every_method_writes_a_complete_run_directory() {
             assert!(dir.join("plots/rl_alpha.svg").is_file());
         }
         // Refuses to overwrite an existing run without resume.
-        let track = Track::builtin("splits").unwrap();
         let again = run_pipeline(
             &tiny(method),
-            &track,
             &dir,
             RunOptions { device: Device::flex(), resume: false, on_metrics: None, stop: None },
         );
@@ -206,10 +202,8 @@ fn the_scripted_pilot_can_be_the_expert() {
     assert!(!ours.join("il").exists() && !ours.join("teacher").exists());
     assert_eq!((out.summary.il_steps, out.summary.teacher_steps), (0, 0));
     let bad = PipelineConfig { method: Method::Dagger, ..cfg };
-    let track = Track::builtin("splits").unwrap();
     let r = run_pipeline(
         &bad,
-        &track,
         &tmp("il-init-bad"),
         RunOptions { device: Device::flex(), resume: false, on_metrics: None, stop: None },
     );
@@ -277,11 +271,9 @@ fn interrupted_runs_resume_to_the_same_metrics() {
     }
 
     // Resuming with another config is refused.
-    let track = Track::builtin("splits").unwrap();
     let other = PipelineConfig { seed: 9, ..cfg };
     let r = run_pipeline(
         &other,
-        &track,
         &cut,
         RunOptions { device: Device::flex(), resume: true, on_metrics: None, stop: None },
     );

@@ -373,7 +373,6 @@ pub fn run(a: PipelineArgs) -> anyhow::Result<()> {
     };
     let outcome = run_pipeline(
         &cfg,
-        &track,
         &out,
         RunOptions { device: Device::flex(), resume: a.resume, on_metrics: Some(&mut cb), stop: None },
     )

@@ -267,7 +267,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         .collect::<Result<Vec<_>, _>>()
         .map_err(|m| ConfigError::new("budget", m))?;
     let mut base = base_config(&a)?;
-    let track = embed_track(&mut base.env)?;
+    embed_track(&mut base.env)?;
     base.resolve();
     base.env.validate().map_err(ConfigError::from)?;
     // Every fraction's config is checked before anything trains.
@@ -318,7 +318,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         );
         let started = Instant::now();
         let opts = RunOptions { device: Device::flex(), resume: a.resume, on_metrics: None, stop: None };
-        let outcome = run_pipeline(&cfg, &track, &out, opts)
+        let outcome = run_pipeline(&cfg, &out, opts)
             .map_err(config_error)
             .with_context(|| format!("sweep run in {}", out.display()))?;
         let table = outcome.table.context("the pipeline finished without an evaluation table")?;

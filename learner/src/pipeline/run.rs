@@ -23,7 +23,7 @@ use crate::metrics::{MetricsLine, MetricsSink, read_metrics, remove_phase, trunc
 use crate::observe::{ActorInput, PixelCamera, StudentObs};
 use crate::pipeline::config::PipelineConfig;
 use crate::pipeline::report::{EvalRow, EvalTable, write_plots};
-use crate::teacher::{IterationReport, TrainOptions, train_on};
+use crate::teacher::{IterationReport, TrainOptions, train};
 
 /// Where to stop early (after that phase's checkpoint) — interruption tests, time slicing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -164,10 +164,9 @@ fn teacher_line(r: &IterationReport) -> MetricsLine {
 }
 
 /// Phase I: the scripted pilot, the configured teacher, a finished one in the run directory, or
-/// a fresh training on `track`.
+/// a fresh training on the run's track.
 fn teacher_phase(
     cfg: &PipelineConfig,
-    track: &Track,
     dir: &Path,
     opts: &RunOptions<'_>,
     metrics: &mut MetricsSink<'_>,
@@ -207,9 +206,8 @@ fn teacher_phase(
             failed = Some(e);
         }
     };
-    let out = train_on(
+    let out = train(
         &cfg.teacher.train,
-        track.clone(),
         TrainOptions {
             out_dir: Some(&tdir),
             resume,
@@ -328,16 +326,17 @@ fn imitation_phase(
     Ok(out.finished.then_some(out.policy))
 }
 
-/// Runs the pipeline of `cfg` (resolved and validated here) on `track` into `dir`.
+/// Runs the pipeline of `cfg` (resolved and validated here) into `dir`, on the track `cfg.env`
+/// names or carries.
 pub fn run_pipeline(
     cfg: &PipelineConfig,
-    track: &Track,
     dir: &Path,
     mut opts: RunOptions<'_>,
 ) -> Result<PipelineOutcome, LearnerError> {
     let mut cfg = cfg.clone();
     cfg.resolve();
     cfg.validate()?;
+    let track = &cfg.env.resolve_track()?;
     let started = Instant::now();
     prepare_dir(&cfg, dir, opts.resume)?;
     let metrics_path = dir.join("metrics.jsonl");
@@ -372,7 +371,7 @@ pub fn run_pipeline(
     let obs = student_obs(&cfg, track, dir, &opts, &mut metrics, &mut summary)?;
     let student_input = ActorInput::Student(obs.clone());
     let teacher = if cfg.has_teacher() {
-        Some(teacher_phase(&cfg, track, dir, &opts, &mut metrics, &mut summary)?)
+        Some(teacher_phase(&cfg, dir, &opts, &mut metrics, &mut summary)?)
     } else {
         None
     };
