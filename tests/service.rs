@@ -39,6 +39,8 @@ fn train_with_two_actors_meets_the_budget_exactly_and_writes_mcap() {
             run.to_str().unwrap(),
         ])
         .args(["--progress-every", "0.5"])
+        // Every process of the run, and `train`'s own status poll, then need the token.
+        .env("BOOTFLY_TOKEN", "train-test-token")
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -53,6 +55,7 @@ fn train_with_two_actors_meets_the_budget_exactly_and_writes_mcap() {
     assert_eq!(summary["accepted_samples"], 4096);
     assert!(run.join("learner/policy.bin").exists());
     assert!(log_of(&run.join("coordinator.log")).contains("run finished: 4096/4096 samples"));
+    assert!(text.contains(" actors  "), "no progress line from the status poll:\n{text}");
 
     // The MCAP file reads back with its channels and schemas.
     let bytes = std::fs::read(run.join("run.mcap")).unwrap();

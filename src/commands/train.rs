@@ -12,7 +12,7 @@ use clap::{Args, Subcommand};
 use proto::v1::GetStatusRequest;
 use proto::v1::status_service_client::StatusServiceClient;
 
-use super::service_setup::{client_config, load_run_config};
+use super::service_setup::{client_config, load_run_config, token};
 
 #[derive(Args, Debug)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -156,6 +156,8 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let uri = format!("http://{coord_addr}");
     let ccfg = client_config()?;
+    // The children read `BOOTFLY_TOKEN` from the environment they inherit; so does this poll.
+    let token = token(None)?;
     let mut last = None;
     let every = Duration::from_secs_f64(a.progress_every.max(0.1));
     let mut next_print = Instant::now();
@@ -172,7 +174,7 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
         if Instant::now() >= next_print {
             next_print += every;
             let s = rt.block_on(async {
-                let ch = transport::client::connect(&uri, &ccfg, None).await.ok()?;
+                let ch = transport::client::connect(&uri, &ccfg, token.as_ref()).await.ok()?;
                 StatusServiceClient::new(ch).get_status(ccfg.unary(GetStatusRequest {})).await.ok()
             });
             if let Some(s) = s.map(|r| r.into_inner()) {
@@ -227,8 +229,9 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let accepted: u64 = phases.iter().map(|p| p["accepted_samples"].as_u64().unwrap_or(0)).sum();
     let budget: u64 = cfg.phases().iter().map(|p| p.budget_samples).sum();
     let learner_sps = last.as_ref().and_then(|s| s.learner.as_ref()).map_or(0.0, |l| l.samples_per_second);
-    // The fine-tuning phase's best evaluation (by the coordinator, on `rl.eval`); its policy is
-    // `rl/best_policy.bin`, the last one `learner/rl/policy.bin`.
+    // The fine-tuning phase's best evaluation (by the coordinator, ranked on `rl.select` where it
+    // runs, else on `rl.eval`); its policy is `rl/best_policy.bin`, the last one
+    // `learner/rl/policy.bin`.
     let best_rl = learner::best::read(&coordinator::best_rl_dir(&dir));
     let summary = serde_json::json!({
         "accepted_samples": accepted,
