@@ -3,8 +3,9 @@
 //! (each start writes its own MCAP segment: a finished MCAP file cannot be appended to, and a
 //! killed one lacks its footer). Budgets and counts are never here: they come from the learner.
 //!
-//! Written to `<run dir>/coordinator.json` after every evaluation and phase switch, by a write to a
-//! temporary file and a rename, so a kill leaves the previous state or the new one.
+//! Written to `<run dir>/coordinator.json` at every start and after every evaluation and phase
+//! switch, by a write to a temporary file and a rename, so a kill leaves the previous state or the
+//! new one.
 
 use std::path::{Path, PathBuf};
 

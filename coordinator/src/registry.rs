@@ -15,7 +15,10 @@ struct Entry {
     last_seen: Instant,
 }
 
-/// Ids are never reused, so a batch tag names one actor process for the whole run.
+/// Ids are never reused, so a batch tag names one actor process for the whole run, across
+/// coordinator restarts too: the learner outlives a coordinator and drops a batch whose
+/// (actor, assignment, seq) it has seen, so an id handed out again would make a new actor's
+/// batches, numbered from 0, look like repeats until they passed the old actor's count.
 #[derive(Debug)]
 pub struct Registry {
     lease: Duration,
@@ -26,8 +29,10 @@ pub struct Registry {
 }
 
 impl Registry {
-    pub fn new(lease: Duration) -> Self {
-        Self { lease, next_id: 1, actors: BTreeMap::new(), dead: 0 }
+    /// The registry of the coordinator's start number `start` of a run (0 for the first): its ids
+    /// are `start · 2³² + 1, + 2, …`, disjoint from every earlier start's.
+    pub fn new(lease: Duration, start: u32) -> Self {
+        Self { lease, next_id: (u64::from(start) << 32) + 1, actors: BTreeMap::new(), dead: 0 }
     }
 
     /// A new actor id and its assignment from `make(actor_id)`.
@@ -111,7 +116,7 @@ mod tests {
 
     #[test]
     fn silent_actors_are_reaped_after_their_lease() {
-        let mut r = Registry::new(Duration::from_millis(100));
+        let mut r = Registry::new(Duration::from_millis(100), 0);
         let (a, _) = r.register("a", |id| Assignment { assignment_id: id, ..Assignment::default() });
         let (b, _) = r.register("b", |id| Assignment { assignment_id: id, ..Assignment::default() });
         assert_ne!(a, b);
@@ -122,5 +127,20 @@ mod tests {
         assert!(dead.contains(&a));
         assert!(!r.heartbeat(a, 1, 10, 1.0), "a reaped actor must register again");
         assert_eq!(r.dead as usize, dead.len());
+    }
+
+    #[test]
+    fn a_restarted_coordinator_never_hands_out_an_earlier_starts_ids() {
+        let make = |id| Assignment { assignment_id: id * 16, ..Assignment::default() };
+        let lease = Duration::from_secs(1);
+        let first: Vec<u64> = {
+            let mut r = Registry::new(lease, 0);
+            (0..3).map(|_| r.register("a", make).0).collect()
+        };
+        let mut again = Registry::new(lease, 1);
+        let (id, a) = again.register("a", make);
+        assert_eq!(first, [1, 2, 3]);
+        assert!(id > 1 << 32 && !first.contains(&id), "{id}");
+        assert!(a.assignment_id > first[2] * 16, "assignment ids stay disjoint too");
     }
 }

@@ -151,13 +151,17 @@ pub async fn run(
             "resuming the run"
         );
     }
-    let (done, evals) =
-        saved.map_or_else(Default::default, |s| (s.done, s.evals.iter().map(Evaluation::from).collect()));
+    // Saved before any actor can register, so that a start killed before its first evaluation
+    // still counts as one: the next start's actor ids must differ from this start's.
+    let state = CoordinatorState { run_id: run_id.clone(), restarts, ..saved.unwrap_or_default() };
+    state.save(&opts.run_dir)?;
+    let (done, evals) = (state.done, state.evals.iter().map(Evaluation::from).collect());
     let plan = cfg.phases();
     let svc = CoordinatorService::new(
         cfg.clone(),
         opts.learner_addr.clone(),
         build_status(&run_id, &plan, &LearnerProgress::default(), &[], None, false),
+        restarts,
     );
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let server_cfg = ServerConfig { tls: opts.tls.clone(), ..ServerConfig::default() };

@@ -36,7 +36,8 @@ pub struct CoordinatorService {
 }
 
 impl CoordinatorService {
-    pub fn new(cfg: RunConfig, learner_addr: String, initial: RunStatus) -> Self {
+    /// `start`: how many times the coordinator started for this run before (see [`Registry::new`]).
+    pub fn new(cfg: RunConfig, learner_addr: String, initial: RunStatus, start: u32) -> Self {
         let first = crate::config::first_phase(&cfg);
         let lease = Duration::from_millis(u64::from(cfg.service.lease_ms));
         // plain data with string keys: serialising it cannot fail (sim's round-trip test covers it)
@@ -49,7 +50,7 @@ impl CoordinatorService {
             learner_addr: learner_addr.into(),
             env_toml: env_toml.into(),
             encoder: encoder.into(),
-            registry: Arc::new(Mutex::new(Registry::new(lease))),
+            registry: Arc::new(Mutex::new(Registry::new(lease, start))),
             status: Arc::new(watch::channel(initial).0),
             finished: Arc::new(AtomicBool::new(false)),
             phase: Arc::new(AtomicI32::new(first.into())),
