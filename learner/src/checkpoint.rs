@@ -56,7 +56,9 @@ pub fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnerError> 
     fs::rename(&tmp, path).map_err(|e| LearnerError::io(path, e))
 }
 
-/// Write `files` into `dir` atomically (temp dir + rename).
+/// Write `files` into `dir` atomically (temp dir + rename). Replacing an existing `dir` takes two
+/// renames, `dir → .dir.old` then `.dir.tmp → dir`; a kill between them leaves no `dir`, which
+/// [`recover_interrupted`] puts back.
 pub fn write_dir_atomic(dir: &Path, files: &[(&str, Vec<u8>)]) -> Result<(), LearnerError> {
     let name = dir
         .file_name()
@@ -87,6 +89,48 @@ pub fn write_dir_atomic(dir: &Path, files: &[(&str, Vec<u8>)]) -> Result<(), Lea
         fs::remove_dir_all(&old).map_err(|e| LearnerError::io(&old, e))?;
     }
     Ok(())
+}
+
+/// Puts back every directory under `root` (and `root` itself) that a kill inside
+/// [`write_dir_atomic`] left only as its `.NAME.old` copy, so that a resumed run finds its last
+/// checkpoint instead of starting afresh. Every resuming entry point calls it first. Returns how
+/// many it restored.
+pub fn recover_interrupted(root: &Path) -> Result<usize, LearnerError> {
+    let mut restored = 0;
+    if let (Some(parent), Some(name)) = (root.parent(), root.file_name())
+        && !root.exists()
+    {
+        let old = parent.join(format!(".{}.old", name.to_string_lossy()));
+        if old.is_dir() {
+            fs::rename(&old, root).map_err(|e| LearnerError::io(root, e))?;
+            restored += 1;
+        }
+    }
+    let Ok(entries) = fs::read_dir(root) else { return Ok(restored) };
+    let mut subdirs = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|e| LearnerError::io(root, e))?;
+        if !entry.file_type().map_err(|e| LearnerError::io(&entry.path(), e))?.is_dir() {
+            continue; // files, and symlinks, which are not followed
+        }
+        let name = entry.file_name().to_string_lossy().into_owned();
+        match name.strip_prefix('.').and_then(|n| n.strip_suffix(".old")) {
+            Some(target) => {
+                let dir = root.join(target);
+                if !dir.exists() {
+                    fs::rename(entry.path(), &dir).map_err(|e| LearnerError::io(&dir, e))?;
+                    restored += 1;
+                    subdirs.push(dir);
+                }
+            }
+            None if !name.starts_with('.') => subdirs.push(entry.path()),
+            None => {}
+        }
+    }
+    for d in subdirs {
+        restored += recover_interrupted(&d)?;
+    }
+    Ok(restored)
 }
 
 impl PpoLearner {
@@ -162,5 +206,45 @@ impl PpoLearner {
             _ => return Err(bad(&state_path, "reward normalisation setting changed")),
         }
         Ok(learner)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_kill_between_the_two_renames_loses_no_checkpoint() {
+        let root = std::env::temp_dir().join(format!("bootfly-recover-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&root);
+        let ckpt = root.join("rl/checkpoint");
+        write_dir_atomic(&ckpt, &[("state.json", b"first".to_vec())]).unwrap();
+        write_dir_atomic(&ckpt, &[("state.json", b"second".to_vec())]).unwrap();
+        assert_eq!(recover_interrupted(&root).unwrap(), 0, "nothing to put back");
+        assert!(!root.join("rl/.checkpoint.old").exists(), "a finished write leaves no copy");
+
+        // The third write, killed after its first rename: the new files sit in the temp dir.
+        let (old, tmp) = (root.join("rl/.checkpoint.old"), root.join("rl/.checkpoint.tmp"));
+        fs::create_dir_all(&tmp).unwrap();
+        fs::write(tmp.join("state.json"), b"third, maybe partial").unwrap();
+        fs::rename(&ckpt, &old).unwrap();
+        assert_eq!(recover_interrupted(&root).unwrap(), 1);
+        assert_eq!(fs::read(ckpt.join("state.json")).unwrap(), b"second");
+        // The next write replaces it as usual.
+        write_dir_atomic(&ckpt, &[("state.json", b"fourth".to_vec())]).unwrap();
+        assert_eq!(fs::read(ckpt.join("state.json")).unwrap(), b"fourth");
+        assert!(!old.exists() && !tmp.exists());
+
+        // The root itself, and an `.old` whose directory exists (left alone).
+        fs::rename(&ckpt, &old).unwrap();
+        fs::create_dir_all(&ckpt).unwrap();
+        assert_eq!(recover_interrupted(&root).unwrap(), 0);
+        assert!(old.is_dir(), "a present checkpoint is never overwritten by its old copy");
+        let top = root.join("teacher");
+        write_dir_atomic(&top, &[("policy.bin", b"p".to_vec())]).unwrap();
+        fs::rename(&top, root.join(".teacher.old")).unwrap();
+        assert_eq!(recover_interrupted(&top).unwrap(), 1);
+        assert_eq!(fs::read(top.join("policy.bin")).unwrap(), b"p");
+        let _ = fs::remove_dir_all(&root);
     }
 }

@@ -284,6 +284,7 @@ pub fn train(cfg: &TeacherConfig, mut opts: TrainOptions<'_>) -> Result<TeacherO
 
     let (mut learner, mut state) = match opts.resume {
         Some(dir) => {
+            crate::checkpoint::recover_interrupted(dir)?;
             let mut learner = PpoLearner::load(dir, &opts.device)?;
             // The deterministic action is the config's, whatever the checkpoint was written with.
             learner.set_deterministic(cfg.actor.deterministic);

@@ -338,6 +338,9 @@ pub fn run_pipeline(
     cfg.validate()?;
     let track = &cfg.env.resolve_track()?;
     let started = Instant::now();
+    if opts.resume {
+        crate::checkpoint::recover_interrupted(dir)?;
+    }
     prepare_dir(&cfg, dir, opts.resume)?;
     let metrics_path = dir.join("metrics.jsonl");
     let (il_dir, rl_dir): (PathBuf, PathBuf) = (dir.join("il"), dir.join("rl"));

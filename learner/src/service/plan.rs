@@ -450,6 +450,7 @@ pub async fn run_plan(
 ) -> Result<ServiceOutcome, LearnerError> {
     plan.validate()?;
     fs::create_dir_all(run_dir).map_err(|e| io_err(run_dir, e))?;
+    crate::checkpoint::recover_interrupted(run_dir)?;
     let version = VersionCell::default();
     let hub = PolicyHub::empty();
     let sink = LearnerSink::idle(version.clone());

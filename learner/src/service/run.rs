@@ -347,6 +347,7 @@ pub async fn run_teacher(
 ) -> Result<ServiceOutcome, LearnerError> {
     validate_for_service(cfg)?;
     fs::create_dir_all(run_dir).map_err(|e| io_err(run_dir, e))?;
+    crate::checkpoint::recover_interrupted(run_dir)?;
     let toml = toml::to_string_pretty(cfg).map_err(|e| io_err(run_dir, e))?;
     let p = run_dir.join("config.toml");
     fs::write(&p, toml).map_err(|e| io_err(&p, e))?;
