@@ -72,6 +72,7 @@ impl GrpcRounds {
             critic_input: CriticInput::None,
             action_dim: 4,
             steps: self.rollout_steps,
+            history_len: self.history,
         }
     }
 }

@@ -133,6 +133,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
         critic_input: CriticInput::Privileged { dim: TEACHER_OBS_DIM },
         action_dim: 4,
         steps: cfg.rollout_steps,
+        history_len: h,
     };
     let (tx, rx) = mpsc::channel(ph.queue.max(1));
     let spec = SourceSpec {

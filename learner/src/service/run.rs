@@ -323,6 +323,7 @@ pub(crate) fn teacher_wire(cfg: &TeacherConfig) -> (BatchShape, SourceSpec) {
         critic_input: CriticInput::Obs,
         action_dim: 4,
         steps: cfg.rollout_steps,
+        history_len: 0,
     };
     let spec = SourceSpec {
         n_envs: cfg.num_envs,

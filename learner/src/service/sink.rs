@@ -25,6 +25,9 @@ pub struct BatchShape {
     pub action_dim: usize,
     /// T of every batch (the assignment's `rollout_steps`).
     pub steps: usize,
+    /// H of every frame window (0 in state mode): the trainer cuts windows of H frames, so a batch
+    /// of another H would be misread or break the update.
+    pub history_len: usize,
 }
 
 /// What the trainer receives: PPO pieces, or labelled imitation frames (phase IL).
@@ -91,11 +94,11 @@ impl LearnerSink {
                 self.version.get()
             )));
         }
-        let got = (b.obs_mode, b.obs_dim, b.critic_input, b.action_dim, b.steps);
-        let want = (s.obs_mode, s.obs_dim, s.critic_input, s.action_dim, s.steps);
+        let got = (b.obs_mode, b.obs_dim, b.critic_input, b.action_dim, b.steps, b.history_len);
+        let want = (s.obs_mode, s.obs_dim, s.critic_input, s.action_dim, s.steps, s.history_len);
         if got != want {
             return Err(SinkRejection::Mismatch(format!(
-                "batch is (obs, obs_dim, critic, action_dim, T) = {got:?}, the learner trains {want:?}"
+                "batch is (obs, obs_dim, critic, action_dim, T, H) = {got:?}, the learner trains {want:?}"
             )));
         }
         if s.phase == Phase::Il && b.teacher_actions.is_none() {
@@ -164,6 +167,7 @@ mod tests {
             critic_input: b.critic_input,
             action_dim: b.action_dim,
             steps: b.steps,
+            history_len: b.history_len,
         };
         let (tx, mut rx) = mpsc::channel(1);
         // iterations of 4 columns (two batches), budget two iterations
@@ -183,5 +187,39 @@ mod tests {
             assert!(rx.try_recv().is_ok());
         }
         assert!(matches!(poll_once(batch(7)), Some(Err(SinkRejection::Unavailable(_)))), "budget met");
+    }
+
+    /// A student batch whose windows are of another H is refused (INVALID_ARGUMENT on the wire)
+    /// and claims nothing; one of the learner's H is trained on.
+    #[test]
+    fn a_batch_of_another_history_length_is_a_mismatch() {
+        let batch = |h, seed| {
+            proto::fixtures::student_batch(4, 2, h, seed).validate(&proto::BatchLimits::default()).unwrap()
+        };
+        let b = batch(8, 1);
+        let shape = BatchShape {
+            phase: b.tag.phase,
+            obs_mode: b.obs_mode,
+            obs_dim: b.obs_dim,
+            critic_input: b.critic_input,
+            action_dim: b.action_dim,
+            steps: b.steps,
+            history_len: 8,
+        };
+        let (tx, mut rx) = mpsc::channel(4);
+        let version = VersionCell::default();
+        version.set(b.tag.policy_version);
+        let sink = LearnerSink::new(shape, version, Ledger::new(32, 0, 4, 4), tx);
+        let mut cx = Context::from_waker(Waker::noop());
+        let mut poll_once = |b| match pin!(sink.accept(b)).poll(&mut cx) {
+            Poll::Ready(r) => r.map(|a| a.samples),
+            Poll::Pending => panic!("the queue has room"),
+        };
+        for h in [4, 16] {
+            let r = poll_once(batch(h, 2));
+            assert!(matches!(&r, Err(SinkRejection::Mismatch(m)) if m.contains("H)")), "H {h}: {r:?}");
+        }
+        assert!(rx.try_recv().is_err(), "nothing reached the trainer");
+        assert_eq!(poll_once(batch(8, 3)), Ok(8), "the first accepted batch claims from zero");
     }
 }
