@@ -12,8 +12,8 @@ use std::process::{Command, Output, Stdio};
 use std::time::Duration;
 
 use support::{
-    BIN, Kill, accepted_in, log_of, poll, spawn, start_coordinator, start_coordinator_on, start_learner,
-    teacher_run_config, temp_dir, wait_exit,
+    BIN, Kill, accepted_in, log_of, poll, signal, spawn, start_coordinator, start_coordinator_on,
+    start_learner, teacher_run_config, temp_dir, wait_exit,
 };
 
 /// 16 envs × 32 steps per update; actors bring 8 envs each; an evaluation every 2048 samples.
@@ -164,6 +164,35 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
             .unwrap();
     assert_eq!(state["accepted"], budget);
     assert_eq!(state["restarts"], 1);
+}
+
+/// SIGINT mid-phase: the learner stops serving and exits, its checkpoints kept; in a plan's last
+/// phase too, where it used to wait forever for its training thread, which waited for batches
+/// nobody could send any more.
+#[test]
+fn a_learner_interrupted_mid_phase_exits_and_keeps_its_checkpoint() {
+    let dir = temp_dir("interrupt-learner");
+    let budget = 16 * 32 * 48;
+    let cfg = three_phase_config(&dir);
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[rl]\ntotal_steps = 2048", &format!("[rl]\ntotal_steps = {budget}"));
+    std::fs::write(&cfg, text).unwrap();
+    let (mut learner, laddr) = start_learner(&dir, &cfg, "127.0.0.1:0");
+    let (coord, caddr) = start_coordinator(&dir, &cfg, &laddr);
+    let mut kids = Kill(vec![coord]);
+    for i in 0..2 {
+        kids.0.push(spawn(&["actor", "--coordinator", &caddr], &dir.join(format!("actor-{i}.log"))));
+    }
+    let rl = dir.join("learner/rl");
+    poll(Duration::from_secs(120), "fine-tuning under way", || accepted_in(&rl).filter(|&a| a > 0));
+    signal(learner.id(), "INT");
+    let status = wait_exit(&mut learner, Duration::from_secs(60), "the interrupted learner to exit");
+    let log = log_of(&dir.join("learner.log"));
+    assert!(!status.success(), "{log}");
+    assert!(log.contains("stopped before the plan was done"), "{log}");
+    let kept = accepted_in(&rl).unwrap();
+    assert!(kept > 0 && kept < budget, "{kept}");
 }
 
 #[test]

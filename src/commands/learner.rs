@@ -33,7 +33,7 @@ pub fn run(a: LearnerArgs) -> anyhow::Result<()> {
     let token = token(a.token.as_deref())?;
     let addr = listen_addr(&a.listen, token.as_ref())?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    rt.block_on(async move {
+    let result = rt.block_on(async move {
         let listener = transport::bind::bind(addr, token.as_ref()).await?;
         let bound = listener.local_addr()?;
         eprintln!("bootfly learner listening on {bound}");
@@ -69,5 +69,9 @@ pub fn run(a: LearnerArgs) -> anyhow::Result<()> {
             out.accepted_samples, out.iterations, out.policy_version
         );
         Ok(())
-    })
+    });
+    // A dropped runtime waits for its blocking threads without end; the service stops its training
+    // thread before it returns, and this bounds the wait should one still run.
+    rt.shutdown_timeout(std::time::Duration::from_secs(5));
+    result
 }

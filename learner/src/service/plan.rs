@@ -455,6 +455,7 @@ pub async fn run_plan(
     let hub = PolicyHub::empty();
     let sink = LearnerSink::idle(version.clone());
     let ingest = IngestService::new(sink.clone(), svc.ingest_config());
+    let sink_handle = sink.clone();
     let progress = Progress::new(
         LearnerProgress { phases: plan.phases(), ..LearnerProgress::default() },
         svc.keep_metrics,
@@ -464,7 +465,7 @@ pub async fn run_plan(
     let wires = Wires { sink, hub: hub.clone(), version, progress };
     let (plan2, svc2, dir, dev) = (plan.clone(), svc.clone(), run_dir.to_path_buf(), device);
     let interrupted = "stopped before the plan was done (the checkpoints are kept: restart to resume)";
-    let serve = Serving { svc, token, listener, ingest, hub, control, shutdown };
+    let serve = Serving { svc, token, listener, ingest, sink: sink_handle, hub, control, shutdown };
     let outcome = serve.while_training(interrupted, move || drive(&plan2, &svc2, &dir, &dev, &wires)).await?;
     outcome.ok_or_else(|| LearnerError::Source("stopped between phases".into()))
 }

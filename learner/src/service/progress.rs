@@ -132,6 +132,11 @@ impl Progress {
         got
     }
 
+    /// Wakes every wait of the training thread with "stopped" (the server has gone).
+    pub fn stop_waits(&self) {
+        self.deliver(|m| m.stopped = true);
+    }
+
     fn deliver(&self, f: impl FnOnce(&mut Mail)) {
         f(&mut self.mail());
         self.inner.wake.notify_all();

@@ -370,6 +370,7 @@ pub async fn run_teacher(
     let ledger = Ledger::new(cfg.total_steps, state.accepted, cfg.num_envs, cfg.rollout_steps);
     let (tx, rx) = mpsc::channel(svc.queue_batches.max(1));
     let sink = LearnerSink::new(shape, version.clone(), ledger, tx);
+    let sink_handle = sink.clone();
     let ingest = IngestService::new(sink, svc.ingest_config());
     let progress = Progress::new(
         LearnerProgress {
@@ -399,7 +400,7 @@ pub async fn run_teacher(
 
     let interrupted =
         "stopped before the phase budget was reached (the checkpoint is kept: restart to resume)";
-    let serve = Serving { svc, token, listener, ingest, hub, control, shutdown };
+    let serve = Serving { svc, token, listener, ingest, sink: sink_handle, hub, control, shutdown };
     serve.while_training(interrupted, move || trainer.run()).await
 }
 
@@ -409,6 +410,8 @@ pub(crate) struct Serving<'a, S> {
     pub token: Option<AuthToken>,
     pub listener: TcpListener,
     pub ingest: IngestService<LearnerSink>,
+    /// The sink `ingest` feeds (shut when the server stops first, see `while_training`).
+    pub sink: LearnerSink,
     pub hub: PolicyHub,
     pub control: LearnerControl,
     pub shutdown: S,
@@ -424,6 +427,7 @@ impl<S: Future<Output = ()> + Send> Serving<'_, S> {
         train: impl FnOnce() -> Result<T, LearnerError> + Send + 'static,
     ) -> Result<T, LearnerError> {
         let stop = self.control.stop.clone();
+        let (sink, progress) = (self.sink, self.control.progress.clone());
         let shutdown = self.shutdown;
         let server = GrpcServer::new(self.svc.server_config(), self.token)
             .add_service(self.ingest.into_server())
@@ -439,6 +443,19 @@ impl<S: Future<Output = ()> + Send> Serving<'_, S> {
         let mut train = tokio::task::spawn_blocking(train);
         let outcome = tokio::select! {
             r = &mut serve => {
+                // The trainer may be waiting for the coordinator (α, a phase start) or for pieces
+                // (its queue's sender lives in the sink): end both waits and let it return, else
+                // the runtime's drop would wait for its thread forever. It has checkpointed its
+                // last update. The coordinator's waits first: an accept left open by the server
+                // can hold the sink's lock while it waits for queue room, which the trainer frees
+                // by draining or by dropping its queue on the way out.
+                progress.stop_waits();
+                let bound = Duration::from_secs(30);
+                if tokio::time::timeout(bound, sink.shut()).await.is_err()
+                    || tokio::time::timeout(bound, &mut train).await.is_err()
+                {
+                    tracing::warn!("the training thread did not stop within {bound:?}; leaving it");
+                }
                 r.map_err(|e| LearnerError::Source(e.to_string()))?;
                 return Err(LearnerError::Source(interrupted.into()));
             }

@@ -4,6 +4,7 @@
 //! between phases (and between DAgger rounds) it takes nothing.
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use proto::{CriticInput, ObsMode, Phase, ValidatedBatch};
 use tokio::sync::{Mutex, mpsc};
@@ -53,6 +54,8 @@ pub struct LearnerSink {
     /// Held across the queue send, so pieces enter the queue in the order the ledger claimed
     /// them (the trainer relies on it to find iteration boundaries).
     active: Arc<Mutex<Option<Active>>>,
+    /// Set by [`shut`](Self::shut): the server is gone, so no later phase or round opens.
+    shut: Arc<AtomicBool>,
 }
 
 impl LearnerSink {
@@ -65,13 +68,25 @@ impl LearnerSink {
 
     /// A sink that takes nothing until [`switch`](Self::switch).
     pub fn idle(version: VersionCell) -> Self {
-        Self { version, active: Arc::new(Mutex::new(None)) }
+        Self { version, active: Arc::new(Mutex::new(None)), shut: Arc::default() }
     }
 
     /// From now on take batches of `shape` into `tx` until `ledger` is done. Call from the
     /// training thread (blocking).
     pub fn switch(&self, shape: BatchShape, ledger: Ledger, tx: mpsc::Sender<Piece>, exact_version: bool) {
-        *self.active.blocking_lock() = Some(Active { shape, ledger, tx, exact_version });
+        let mut active = self.active.blocking_lock();
+        if !self.shut.load(Ordering::Acquire) {
+            *active = Some(Active { shape, ledger, tx, exact_version });
+        }
+    }
+
+    /// Take nothing, for good (the server has stopped): drops the trainer's queue sender, so a
+    /// trainer waiting for pieces gets none and ends, and makes later `switch`es no-ops. Async,
+    /// for the server's side.
+    pub async fn shut(&self) {
+        let mut active = self.active.lock().await;
+        self.shut.store(true, Ordering::Release);
+        *active = None;
     }
 
     /// Take nothing (between phases and rounds). Blocking, like `switch`.
