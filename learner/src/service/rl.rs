@@ -45,6 +45,10 @@ struct RlState {
     warmed: bool,
     restarts: u32,
     adaptive: Option<AdaptiveState>,
+    /// The iteration whose α (or r_init) `adaptive` already holds: saved before that iteration's
+    /// update, so a learner restarted in between must not apply it a second time.
+    #[serde(default)]
+    alpha_at: Option<u64>,
 }
 
 /// What the RL phase needs from the plan.
@@ -178,7 +182,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
         if ph.method == RlMethod::Ours {
             // Algorithm 1, line 2 (r_init of the pretrained policy) and every N updates (α).
             let first = st.adaptive.is_none();
-            if first || cfg.adaptive.evaluates_at(k) {
+            if (first || cfg.adaptive.evaluates_at(k)) && st.alpha_at != Some(k) {
                 let v = published(&learner, &st);
                 source.set_policy(&learner.policy()?, v)?;
                 let Some((alpha, r_init)) = w.progress.request_alpha(v) else { return Ok(None) };
@@ -186,6 +190,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
                     None => st.adaptive = Some(AdaptiveState::new(&cfg.adaptive, r_init.unwrap_or(0.0))),
                     Some(a) => a.apply(&cfg.adaptive, alpha),
                 }
+                st.alpha_at = Some(k);
                 save(&ph.dir, &learner, &st)?;
             }
         }
