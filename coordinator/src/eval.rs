@@ -78,7 +78,8 @@ pub async fn evaluate(
         Ok((report, flights, weights, selection))
     })
     .await
-    .map_err(|e| CoordinatorError::LearnerRpc(format!("evaluation task: {e}")))??;
+    // A panicked evaluation is this process's failure, not the learner's (which a retry may cure).
+    .map_err(|e| learner::LearnerError::Source(format!("evaluation task: {e}")))??;
     let (report, flights, weights, selection) = evaluated;
     let evaluation = Evaluation {
         phase: phase.into(),

@@ -418,7 +418,14 @@ impl Driver<'_> {
                 .await
                 .ok()
                 .map(|r| r.into_inner());
-            self.answer_alpha(c, &p).await?;
+            // A learner that cannot be reached for a moment (restarting, say) asks again; only
+            // the run's own failures (its log, its evaluation) end it.
+            if let Err(e) = self.answer_alpha(c, &p).await {
+                if !matches!(e, CoordinatorError::LearnerRpc(_)) {
+                    return Err(e);
+                }
+                tracing::warn!(error = %e, "alpha not answered yet; trying again");
+            }
             let first_eval = if every > 0 { every } else { u64::MAX };
             let due = match self.next_eval.iter_mut().find(|n| n.0 == p.phase) {
                 Some(n) => n,
@@ -439,7 +446,13 @@ impl Driver<'_> {
             let mut finished = false;
             if p.phase_done {
                 if !self.done.iter().any(|d| d.0 == p.phase) {
-                    self.eval_now(c, p.accepted_samples).await?;
+                    match self.eval_now(c, p.accepted_samples).await {
+                        Err(CoordinatorError::LearnerRpc(e)) => {
+                            tracing::warn!(error = %e, "final evaluation of the phase failed; trying again");
+                            continue;
+                        }
+                        r => r?,
+                    };
                     self.done.push((p.phase, p.accepted_samples));
                     self.save()?;
                     tracing::info!(
