@@ -87,7 +87,7 @@ pub struct EnvArgs {
     pub env_config: Option<PathBuf>,
     #[arg(long, value_enum)]
     pub mode: Option<SimMode>,
-    /// vehicle TOML (sim::VehicleParams), e.g. configs/vehicles/kingfisher.toml
+    /// vehicle TOML (sim::VehicleParams; none is shipped: the default is the Kingfisher)
     #[arg(long)]
     pub vehicle: Option<PathBuf>,
 }
