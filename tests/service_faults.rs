@@ -51,6 +51,61 @@ async fn send(c: &mut TransitionServiceClient<AuthChannel>, batch: TransitionBat
     }
 }
 
+/// Sends `bytes` as the body of one StreamTransitions message, bypassing protobuf encoding.
+async fn send_raw(addr: &str, bytes: Vec<u8>) -> tonic::Status {
+    let ch = transport::client::connect(&format!("http://{}", addr.trim()), &ClientConfig::default(), None)
+        .await
+        .unwrap();
+    let mut grpc = tonic::client::Grpc::new(ch);
+    grpc.ready().await.unwrap();
+    let path = tonic::codegen::http::uri::PathAndQuery::from_static(
+        "/bootfly.v1.TransitionService/StreamTransitions",
+    );
+    let req = tonic::Request::new(tokio_stream::iter([bytes]));
+    match grpc.client_streaming::<_, Vec<u8>, Vec<u8>, _>(req, path, RawCodec).await {
+        Ok(_) => panic!("the learner took bytes that are no TransitionBatch"),
+        Err(s) => s,
+    }
+}
+
+/// A codec passing bytes through as they are.
+#[derive(Clone, Copy)]
+struct RawCodec;
+
+impl tonic::codec::Codec for RawCodec {
+    type Encode = Vec<u8>;
+    type Decode = Vec<u8>;
+    type Encoder = RawCodec;
+    type Decoder = RawCodec;
+    fn encoder(&mut self) -> RawCodec {
+        RawCodec
+    }
+    fn decoder(&mut self) -> RawCodec {
+        RawCodec
+    }
+}
+
+impl tonic::codec::Encoder for RawCodec {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn encode(&mut self, item: Vec<u8>, dst: &mut tonic::codec::EncodeBuf<'_>) -> Result<(), tonic::Status> {
+        use prost::bytes::BufMut;
+        dst.put_slice(&item);
+        Ok(())
+    }
+}
+
+impl tonic::codec::Decoder for RawCodec {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+    fn decode(&mut self, src: &mut tonic::codec::DecodeBuf<'_>) -> Result<Option<Vec<u8>>, tonic::Status> {
+        use prost::bytes::Buf;
+        let mut out = vec![0; src.remaining()];
+        src.copy_to_slice(&mut out);
+        Ok(Some(out))
+    }
+}
+
 /// Batches rejected for `reason` so far.
 fn rejected(s: &IngestStats, reason: v1::RejectReason) -> u64 {
     s.rejections.iter().filter(|r| r.reason() == reason).map(|r| r.batches).sum()
@@ -100,12 +155,18 @@ fn bad_batches_are_invalid_argument_counted_by_reason_and_never_trained_on() {
         assert!(s.message().contains(reason), "{what}: {}", s.message());
     }
 
+    // Bytes that are no protobuf at all (a truncated varint) are bad input too, not a broken stream.
+    let s = rt.block_on(send_raw(&laddr, vec![0x08, 0xff]));
+    assert_eq!(s.code(), Code::InvalidArgument, "undecodable bytes: {}", s.message());
+    assert!(s.message().contains("invalid_field"), "{}", s.message());
+
     let stats = rt.block_on(c.get_ingest_stats(GetIngestStatsRequest {})).unwrap().into_inner();
     let by_reason = [
         (v1::RejectReason::NonFinite, 2),
         (v1::RejectReason::Shape, 1),
         (v1::RejectReason::Sink, 1),
         (v1::RejectReason::TooLarge, 2),
+        (v1::RejectReason::InvalidField, 1),
     ];
     for (reason, n) in by_reason {
         assert_eq!(rejected(&stats, reason), n, "{reason:?}: {stats:?}");
@@ -116,8 +177,9 @@ fn bad_batches_are_invalid_argument_counted_by_reason_and_never_trained_on() {
 
     // The coordinator polls the same counters into its status.
     let text = poll(Duration::from_secs(30), "rejections in `bootfly status`", || {
-        status_text(&caddr)
-            .filter(|s| s.contains("not trained on: [Shape 1, NonFinite 2, TooLarge 2, Sink 1]"))
+        status_text(&caddr).filter(|s| {
+            s.contains("not trained on: [Shape 1, NonFinite 2, TooLarge 2, InvalidField 1, Sink 1]")
+        })
     });
     assert!(text.contains("ingest: 0 batches accepted"), "{text}");
 

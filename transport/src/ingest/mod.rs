@@ -158,6 +158,9 @@ impl<S> IngestService<S> {
     }
 }
 
+/// How `prost::DecodeError` displays, which tonic's codec puts in its status.
+const PROST_DECODE_ERROR: &str = "failed to decode Protobuf message";
+
 /// Puts the stream's progress on its error, so the actor can log what did count.
 fn with_progress(mut status: Status, summary: &IngestSummary) -> Status {
     let md = status.metadata_mut();
@@ -190,6 +193,15 @@ impl<S: BatchSink> TransitionService for IngestService<S> {
                     self.counters.rejected(RejectReason::TooLarge, 0);
                     guard.end(StreamEnd::Rejected);
                     let s = Status::invalid_argument(format!("batch rejected (too_large): {}", s.message()));
+                    return Err(with_progress(s, &summary));
+                }
+                // Bytes that are not a TransitionBatch: bad input, not a broken stream (tonic's
+                // prost codec reports them as INTERNAL, with prost's message).
+                Ok(Err(s)) if s.code() == Code::Internal && s.message().starts_with(PROST_DECODE_ERROR) => {
+                    self.counters.rejected(RejectReason::InvalidField, 0);
+                    guard.end(StreamEnd::Rejected);
+                    let s =
+                        Status::invalid_argument(format!("batch rejected (invalid_field): {}", s.message()));
                     return Err(with_progress(s, &summary));
                 }
                 Ok(Err(s)) => {
