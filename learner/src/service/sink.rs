@@ -167,14 +167,9 @@ mod tests {
 
     use super::*;
 
-    /// A batch whose accept is dropped while it waits for a full queue (its actor died) claims
-    /// nothing: the next batch fills the iteration and the trainer gets whole iterations.
-    #[test]
-    fn an_accept_dropped_while_the_queue_is_full_claims_nothing() {
-        let batch = |seed| {
-            proto::fixtures::teacher_batch(4, 2, seed).validate(&proto::BatchLimits::default()).unwrap()
-        };
-        let b = batch(1);
+    /// A sink that trains batches shaped like `b` (of its version) into a queue of `queue` pieces:
+    /// iterations of 4 columns (two batches of 2 envs × 4 steps), budget two iterations.
+    fn sink_taking(b: &ValidatedBatch, queue: usize) -> (LearnerSink, mpsc::Receiver<Piece>) {
         let shape = BatchShape {
             phase: b.tag.phase,
             obs_mode: b.obs_mode,
@@ -184,11 +179,20 @@ mod tests {
             steps: b.steps,
             history_len: b.history_len,
         };
-        let (tx, mut rx) = mpsc::channel(1);
-        // iterations of 4 columns (two batches), budget two iterations
+        let (tx, rx) = mpsc::channel(queue);
         let version = VersionCell::default();
         version.set(b.tag.policy_version);
-        let sink = LearnerSink::new(shape, version, Ledger::new(32, 0, 4, 4), tx);
+        (LearnerSink::new(shape, version, Ledger::new(32, 0, 4, 4), tx), rx)
+    }
+
+    /// A batch whose accept is dropped while it waits for a full queue (its actor died) claims
+    /// nothing: the next batch fills the iteration and the trainer gets whole iterations.
+    #[test]
+    fn an_accept_dropped_while_the_queue_is_full_claims_nothing() {
+        let batch = |seed| {
+            proto::fixtures::teacher_batch(4, 2, seed).validate(&proto::BatchLimits::default()).unwrap()
+        };
+        let (sink, mut rx) = sink_taking(&batch(1), 1);
         let mut cx = Context::from_waker(Waker::noop());
         let mut poll_once = |b| match pin!(sink.accept(b)).poll(&mut cx) {
             Poll::Ready(r) => Some(r.map(|a| a.samples)),
@@ -211,20 +215,7 @@ mod tests {
         let batch = |h, seed| {
             proto::fixtures::student_batch(4, 2, h, seed).validate(&proto::BatchLimits::default()).unwrap()
         };
-        let b = batch(8, 1);
-        let shape = BatchShape {
-            phase: b.tag.phase,
-            obs_mode: b.obs_mode,
-            obs_dim: b.obs_dim,
-            critic_input: b.critic_input,
-            action_dim: b.action_dim,
-            steps: b.steps,
-            history_len: 8,
-        };
-        let (tx, mut rx) = mpsc::channel(4);
-        let version = VersionCell::default();
-        version.set(b.tag.policy_version);
-        let sink = LearnerSink::new(shape, version, Ledger::new(32, 0, 4, 4), tx);
+        let (sink, mut rx) = sink_taking(&batch(8, 1), 4);
         let mut cx = Context::from_waker(Waker::noop());
         let mut poll_once = |b| match pin!(sink.accept(b)).poll(&mut cx) {
             Poll::Ready(r) => r.map(|a| a.samples),
