@@ -46,9 +46,9 @@ pub async fn evaluate(
     at_samples: u64,
 ) -> Result<Evaluated, CoordinatorError> {
     let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: None })).await;
-    let snap = snap.map_err(|s| CoordinatorError::LearnerRpc(s.to_string()))?.into_inner();
+    let snap = snap.map_err(|s| CoordinatorError::from_learner(&s))?.into_inner();
     if snap.unchanged {
-        return Err(CoordinatorError::LearnerRpc("the learner has no policy to evaluate yet".into()));
+        return Err(CoordinatorError::LearnerUnreachable("the learner has no policy to evaluate yet".into()));
     }
     let cfg = cfg.clone();
     let (phase, version) = (snap.phase(), snap.version);

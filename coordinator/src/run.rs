@@ -193,6 +193,7 @@ pub async fn run(
         next_eval: Vec::new(),
         r_init: None,
         answered: None,
+        unsent: None,
         gates_logged: false,
         best,
     };
@@ -240,6 +241,9 @@ struct Driver<'a> {
     /// r_init of Algorithm 1 and the last α request answered, as (version, learner restarts).
     r_init: Option<f64>,
     answered: Option<(u64, u32)>,
+    /// An α computed for that key whose `Control` did not get through: sent again, not
+    /// re-evaluated (the evaluation is already logged and saved).
+    unsent: Option<((u64, u32), ControlRequest, f64)>,
     /// Whether this start's MCAP segment has the track's gates yet.
     gates_logged: bool,
     /// The fine-tuning phase's best evaluation; its policy is under [`best_rl_dir`].
@@ -341,28 +345,40 @@ impl Driver<'_> {
     /// Answers the learner's α request (Algorithm 1, lines 2 and 7–8).
     async fn answer_alpha(&mut self, c: &mut Clients, p: &LearnerProgress) -> Result<(), CoordinatorError> {
         let Some(v) = p.alpha_request_version else { return Ok(()) };
-        if self.answered == Some((v, p.restarts)) {
+        let key = (v, p.restarts);
+        if self.answered == Some(key) {
             return Ok(());
         }
-        let e = self.eval_now(c, p.accepted_samples).await?;
-        if e.policy_version != v {
-            // The learner published after asking: it asks again.
-            return Ok(());
-        }
-        let a = &self.cfg.rl.adaptive;
-        let r_init = self.r_init.or(p.r_init);
-        let (alpha, r_init) = match r_init {
-            None => (1.0, e.mean_return),
-            Some(r0) => (AdaptiveState::new(a, r0).ratio(a, e.mean_return), r0),
+        let (req, r_rollout) = match self.unsent.take() {
+            Some((k, req, r)) if k == key => (req, r),
+            _ => {
+                let e = self.eval_now(c, p.accepted_samples).await?;
+                if e.policy_version != v {
+                    // The learner published after asking: it asks again.
+                    return Ok(());
+                }
+                let a = &self.cfg.rl.adaptive;
+                let r_init = self.r_init.or(p.r_init);
+                let (alpha, r_init) = match r_init {
+                    None => (1.0, e.mean_return),
+                    Some(r0) => (AdaptiveState::new(a, r0).ratio(a, e.mean_return), r0),
+                };
+                self.r_init = Some(r_init);
+                let req =
+                    ControlRequest { alpha: Some(alpha), r_init: Some(r_init), ..ControlRequest::default() };
+                (req, e.mean_return)
+            }
         };
-        self.r_init = Some(r_init);
-        let req = ControlRequest { alpha: Some(alpha), r_init: Some(r_init), ..ControlRequest::default() };
-        c.learner.control(c.cfg.unary(req)).await.map_err(|s| CoordinatorError::LearnerRpc(s.to_string()))?;
-        self.answered = Some((v, p.restarts));
+        if let Err(s) = c.learner.control(c.cfg.unary(req)).await {
+            self.unsent = Some((key, req, r_rollout));
+            return Err(CoordinatorError::from_learner(&s));
+        }
+        self.answered = Some(key);
+        let (alpha, r_init) = (req.alpha.unwrap_or(1.0), req.r_init.unwrap_or(0.0));
         let msg = json!({"phase": "rl", "iteration": p.iterations, "global_step": p.accepted_samples,
-                         "value": alpha, "r_init": r_init, "r_rollout": e.mean_return, "policy_version": v});
+                         "value": alpha, "r_init": r_init, "r_rollout": r_rollout, "policy_version": v});
         self.log.write("/alpha", SCALAR_SCHEMA, &msg)?;
-        tracing::info!(alpha, r_init, r_rollout = e.mean_return, version = v, "sent alpha");
+        tracing::info!(alpha, r_init, r_rollout, version = v, "sent alpha");
         Ok(())
     }
 
@@ -418,10 +434,10 @@ impl Driver<'_> {
                 .await
                 .ok()
                 .map(|r| r.into_inner());
-            // A learner that cannot be reached for a moment (restarting, say) asks again; only
-            // the run's own failures (its log, its evaluation) end it.
+            // A learner that cannot be reached for a moment (restarting, say) asks again; a
+            // refusal that will not change, or the run's own failure (its log), ends it.
             if let Err(e) = self.answer_alpha(c, &p).await {
-                if !matches!(e, CoordinatorError::LearnerRpc(_)) {
+                if !matches!(e, CoordinatorError::LearnerUnreachable(_)) {
                     return Err(e);
                 }
                 tracing::warn!(error = %e, "alpha not answered yet; trying again");
@@ -447,7 +463,7 @@ impl Driver<'_> {
             if p.phase_done {
                 if !self.done.iter().any(|d| d.0 == p.phase) {
                     match self.eval_now(c, p.accepted_samples).await {
-                        Err(CoordinatorError::LearnerRpc(e)) => {
+                        Err(CoordinatorError::LearnerUnreachable(e)) => {
                             tracing::warn!(error = %e, "final evaluation of the phase failed; trying again");
                             continue;
                         }

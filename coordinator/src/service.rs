@@ -99,7 +99,8 @@ impl CoordinatorService {
             _ => (ObsMode::State, 0, CriticInput::Obs, t.rollout_steps),
         };
         Assignment {
-            assignment_id: actor_id * 16 + rank,
+            // wrapping: `actor_id` comes from the peer's heartbeat before it is checked as known
+            assignment_id: actor_id.wrapping_mul(16).wrapping_add(rank),
             phase: phase.into(),
             track: t.env.track.clone(),
             obs_mode: obs_mode.into(),

@@ -92,9 +92,10 @@ pub fn write_dir_atomic(dir: &Path, files: &[(&str, Vec<u8>)]) -> Result<(), Lea
 }
 
 /// Puts back every directory under `root` (and `root` itself) that a kill inside
-/// [`write_dir_atomic`] left only as its `.NAME.old` copy, so that a resumed run finds its last
-/// checkpoint instead of starting afresh. Every resuming entry point calls it first. Returns how
-/// many it restored.
+/// [`write_dir_atomic`] left only as its `.NAME.old` copy, so that a resumed run finds a
+/// checkpoint instead of starting afresh. It restores the previous checkpoint, not the one the
+/// killed write had finished in `.NAME.tmp`: one checkpoint's worth of updates is redone. Every
+/// resuming entry point calls it first. Returns how many it restored.
 pub fn recover_interrupted(root: &Path) -> Result<usize, LearnerError> {
     let mut restored = 0;
     if let (Some(parent), Some(name)) = (root.parent(), root.file_name())
@@ -223,10 +224,11 @@ mod tests {
         assert_eq!(recover_interrupted(&root).unwrap(), 0, "nothing to put back");
         assert!(!root.join("rl/.checkpoint.old").exists(), "a finished write leaves no copy");
 
-        // The third write, killed after its first rename: the new files sit in the temp dir.
+        // The third write, killed after its first rename: its files sit in the temp dir (whole,
+        // but the recovery does not rely on that).
         let (old, tmp) = (root.join("rl/.checkpoint.old"), root.join("rl/.checkpoint.tmp"));
         fs::create_dir_all(&tmp).unwrap();
-        fs::write(tmp.join("state.json"), b"third, maybe partial").unwrap();
+        fs::write(tmp.join("state.json"), b"third").unwrap();
         fs::rename(&ckpt, &old).unwrap();
         assert_eq!(recover_interrupted(&root).unwrap(), 1);
         assert_eq!(fs::read(ckpt.join("state.json")).unwrap(), b"second");

@@ -244,6 +244,9 @@ fn shared_teacher(cfg: &PipelineConfig, dir: &Path, resume: bool) -> Result<Path
         return Ok(policy);
     }
     let ckpt = tdir.join("checkpoint");
+    if resume {
+        learner::checkpoint::recover_interrupted(&tdir)?;
+    }
     let resume = (resume && ckpt.join("train.json").is_file()).then_some(ckpt.as_path());
     println!(
         "sweep: training the shared teacher ({} env steps) → {}",

@@ -87,6 +87,9 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     if a.actors == 0 {
         return Err(crate::config_error::ConfigError::new("actors", "need at least one actor").into());
     }
+    // The children read `BOOTFLY_TOKEN` from the environment they inherit; so does the status
+    // poll below. A bad one is refused before anything starts.
+    let token = token(None)?;
     let stamp = SystemTime::now().duration_since(UNIX_EPOCH)?.as_secs();
     let dir = a.run_dir.clone().unwrap_or_else(|| PathBuf::from(format!("runs/{}-{stamp}", cfg.plan.name)));
     std::fs::create_dir_all(&dir)?;
@@ -156,8 +159,6 @@ pub fn run(a: TrainArgs) -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let uri = format!("http://{coord_addr}");
     let ccfg = client_config()?;
-    // The children read `BOOTFLY_TOKEN` from the environment they inherit; so does this poll.
-    let token = token(None)?;
     let mut last = None;
     let every = Duration::from_secs_f64(a.progress_every.max(0.1));
     let mut next_print = Instant::now();

@@ -445,15 +445,18 @@ impl<S: Future<Output = ()> + Send> Serving<'_, S> {
             r = &mut serve => {
                 // The trainer may be waiting for the coordinator (α, a phase start) or for pieces
                 // (its queue's sender lives in the sink): end both waits and let it return, else
-                // the runtime's drop would wait for its thread forever. It has checkpointed its
-                // last update. The coordinator's waits first: an accept left open by the server
-                // can hold the sink's lock while it waits for queue room, which the trainer frees
-                // by draining or by dropping its queue on the way out.
+                // the runtime's drop would wait for its thread forever. What it keeps is its last
+                // checkpoint (every `checkpoint_every` updates). The coordinator's waits first: an
+                // accept left open by the server can hold the sink's lock while it waits for queue
+                // room, which the trainer frees by draining or by dropping its queue on the way out.
                 progress.stop_waits();
                 let bound = Duration::from_secs(30);
-                if tokio::time::timeout(bound, sink.shut()).await.is_err()
-                    || tokio::time::timeout(bound, &mut train).await.is_err()
-                {
+                if tokio::time::timeout(bound, sink.shut()).await.is_err() {
+                    tracing::warn!("the sink stayed locked for {bound:?}");
+                }
+                // Whatever it returns now is the interruption's result (a plan's `None`, an
+                // error from its emptied queue), so it is not kept.
+                if tokio::time::timeout(bound, &mut train).await.is_err() {
                     tracing::warn!("the training thread did not stop within {bound:?}; leaving it");
                 }
                 r.map_err(|e| LearnerError::Source(e.to_string()))?;
