@@ -210,7 +210,7 @@ fn spawn_policy_watch(learner: AuthChannel, tx: watch::Sender<Option<Snapshot>>)
     })
 }
 
-type SendResult = Result<u64, tonic::Status>;
+type SendResult = Result<proto::v1::IngestSummary, tonic::Status>;
 
 /// One stream per batch: the learner's answer (accepted, stale, error) is known per batch, and no
 /// stream ever lives near the server's request timeout. One send overlaps the next rollout.
@@ -221,7 +221,7 @@ fn spawn_send(
     tokio::spawn(async move {
         let msg: proto::v1::TransitionBatch = batch.into();
         let r = client.stream_transitions(tokio_stream::iter([msg])).await?;
-        Ok(r.into_inner().accepted_samples)
+        Ok(r.into_inner())
     })
 }
 
@@ -290,7 +290,7 @@ async fn serve_assignment(
         let samples = batch.samples() as u64;
         if let Some((prev, sent_with)) = in_flight.take() {
             match handle_send(prev.await, &mut backoff).await {
-                Answer::NotCollecting => hold.refused(&sent_with, Instant::now()),
+                Answer::NotCollecting | Answer::Stale => hold.refused(&sent_with, Instant::now()),
                 Answer::Accepted => hold.accepted(),
                 Answer::Other => {}
             }
@@ -308,6 +308,9 @@ enum Answer {
     Accepted,
     /// The learner's sink is not collecting: hold (see [`Hold`]).
     NotCollecting,
+    /// The batch was too old to train on: its policy has been superseded, so hold for the new
+    /// one rather than roll out with it again.
+    Stale,
     Other,
 }
 
@@ -318,9 +321,9 @@ enum Answer {
 /// batch is lost, nothing was counted).
 async fn handle_send(r: Result<SendResult, tokio::task::JoinError>, backoff: &mut Backoff) -> Answer {
     let s = match r {
-        Ok(Ok(_)) => {
+        Ok(Ok(summary)) => {
             backoff.reset();
-            return Answer::Accepted;
+            return if summary.stale_batches > 0 { Answer::Stale } else { Answer::Accepted };
         }
         Ok(Err(s)) => s,
         Err(e) => {

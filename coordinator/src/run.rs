@@ -238,12 +238,12 @@ struct Driver<'a> {
     cursor: u64,
     /// Per phase: the next periodic evaluation.
     next_eval: Vec<(i32, u64)>,
-    /// r_init of Algorithm 1 and the last α request answered, as (version, learner restarts).
+    /// r_init of Algorithm 1 and the last α request answered, as (version, request id).
     r_init: Option<f64>,
-    answered: Option<(u64, u32)>,
+    answered: Option<(u64, u64)>,
     /// An α computed for that key whose `Control` did not get through: sent again, not
     /// re-evaluated (the evaluation is already logged and saved).
-    unsent: Option<((u64, u32), ControlRequest, f64)>,
+    unsent: Option<((u64, u64), ControlRequest, f64)>,
     /// Whether this start's MCAP segment has the track's gates yet.
     gates_logged: bool,
     /// The fine-tuning phase's best evaluation; its policy is under [`best_rl_dir`].
@@ -345,7 +345,7 @@ impl Driver<'_> {
     /// Answers the learner's α request (Algorithm 1, lines 2 and 7–8).
     async fn answer_alpha(&mut self, c: &mut Clients, p: &LearnerProgress) -> Result<(), CoordinatorError> {
         let Some(v) = p.alpha_request_version else { return Ok(()) };
-        let key = (v, p.restarts);
+        let key = (v, p.alpha_request_id);
         if self.answered == Some(key) {
             return Ok(());
         }
@@ -364,8 +364,12 @@ impl Driver<'_> {
                     Some(r0) => (AdaptiveState::new(a, r0).ratio(a, e.mean_return), r0),
                 };
                 self.r_init = Some(r_init);
-                let req =
-                    ControlRequest { alpha: Some(alpha), r_init: Some(r_init), ..ControlRequest::default() };
+                let req = ControlRequest {
+                    alpha: Some(alpha),
+                    r_init: Some(r_init),
+                    alpha_request_id: p.alpha_request_id,
+                    ..ControlRequest::default()
+                };
                 (req, e.mean_return)
             }
         };

@@ -19,7 +19,7 @@ use crate::service::hub::PolicyHub;
 use crate::service::labelled::RoundAssembler;
 use crate::service::ledger::Ledger;
 use crate::service::progress::Progress;
-use crate::service::sink::{BatchShape, LearnerSink, Piece};
+use crate::service::sink::{Admission, BatchShape, LearnerSink, Piece};
 
 /// The policy version a DAgger round collects with: one version per round after `base`, and
 /// `base + rounds + 1` for the final student.
@@ -104,7 +104,8 @@ impl RoundSource for GrpcRounds {
         // Version first: an actor that already has the new snapshot is never "from the future".
         self.version.set(v);
         self.hub.publish(snap);
-        self.sink.switch(self.shape(), Ledger::new(budget, 0, spec.num_envs, self.rollout_steps), tx, true);
+        let ledger = Ledger::new(budget, 0, spec.num_envs, self.rollout_steps);
+        self.sink.switch(self.shape(), ledger, tx, Admission::ExactVersion);
         self.progress.update(|p| {
             p.policy_version = v;
             p.accepted_samples = before;

@@ -14,12 +14,15 @@ pub struct Ledger {
     filled: usize,
     /// Steps per column of the iteration being filled.
     iter_steps: usize,
+    /// Iterations completely claimed since this ledger was made: the index of the one being
+    /// filled.
+    iteration: u64,
 }
 
 impl Ledger {
     /// Starts at `accepted` (a resumed learner starts from its checkpoint's count).
     pub fn new(budget: u64, accepted: u64, num_envs: usize, t_len: usize) -> Self {
-        let mut l = Self { budget, accepted, num_envs, t_len, filled: 0, iter_steps: 0 };
+        let mut l = Self { budget, accepted, num_envs, t_len, filled: 0, iter_steps: 0, iteration: 0 };
         l.iter_steps = l.steps_for_next_iteration();
         l
     }
@@ -31,6 +34,11 @@ impl Ledger {
 
     pub fn accepted(&self) -> u64 {
         self.accepted
+    }
+
+    /// The index, from this ledger's start, of the iteration the next claim goes into.
+    pub fn iteration(&self) -> u64 {
+        self.iteration
     }
 
     pub fn done(&self) -> bool {
@@ -49,6 +57,7 @@ impl Ledger {
         self.accepted += (cols * steps) as u64;
         if self.filled == self.num_envs {
             self.filled = 0;
+            self.iteration += 1;
             self.iter_steps = self.steps_for_next_iteration();
         }
         Some((cols, steps))
@@ -73,6 +82,7 @@ mod tests {
             }
         }
         assert_eq!(per_iter, vec![16, 16, 16, 8]);
+        assert_eq!(l.iteration(), 4);
         assert_eq!(l.accepted(), 8 * 16 * 3 + 8 * 8);
         assert!(l.done());
     }

@@ -37,7 +37,7 @@ use crate::service::rl::{RlPhase, RlWires, algorithm, run_rl};
 use crate::service::run::{
     LearnerServiceConfig, ServiceOutcome, Serving, Trainer, io_err, load_or_new, teacher_wire,
 };
-use crate::service::sink::LearnerSink;
+use crate::service::sink::{Admission, LearnerSink, pacing};
 use crate::service::source::GrpcSource;
 use crate::teacher::TeacherConfig;
 
@@ -259,9 +259,11 @@ fn teacher_phase(
     let (tx, rx) = mpsc::channel(svc.queue_batches.max(1));
     // The ledger starts from the checkpoint's count, as the trainer does.
     let accepted = read_teacher_accepted(dir);
-    w.sink.switch(shape, Ledger::new(cfg.total_steps, accepted, cfg.num_envs, cfg.rollout_steps), tx, false);
-    let source =
-        GrpcSource::new(spec, (Phase::Teacher, ObsMode::State, 0), rx, w.version.clone(), w.hub.clone());
+    let ledger = Ledger::new(cfg.total_steps, accepted, cfg.num_envs, cfg.rollout_steps);
+    let (pacing, position) = pacing(svc.max_policy_lag);
+    w.sink.switch(shape, ledger, tx, Admission::Paced(pacing));
+    let meta = (Phase::Teacher, ObsMode::State, 0);
+    let source = GrpcSource::new(spec, meta, (rx, position), w.version.clone(), w.hub.clone());
     let trainer = Trainer {
         cfg: cfg.clone(),
         svc: svc.clone(),
@@ -410,6 +412,7 @@ fn drive(
             device: device.clone(),
             checkpoint_every: svc.checkpoint_every,
             queue: svc.queue_batches,
+            max_policy_lag: svc.max_policy_lag,
         };
         let wires = RlWires {
             sink: w.sink.clone(),

@@ -2,6 +2,7 @@
 //! from it (`Control`: stop, start the next phase, Algorithm 1's α).
 
 use std::collections::VecDeque;
+use std::hash::{BuildHasher, Hasher};
 use std::sync::{Arc, Condvar, Mutex};
 
 use proto::v1::learner_service_server::{LearnerService, LearnerServiceServer};
@@ -14,8 +15,10 @@ use tonic::{Request, Response, Status};
 struct Mail {
     /// The newest phase the coordinator said to start (`v1::Phase` as i32; 0: none).
     start_phase: i32,
-    /// α and the r_init it was computed against.
-    alpha: Option<(f64, Option<f64>)>,
+    /// α, the r_init it was computed against, and the request it answers.
+    alpha: Option<(f64, Option<f64>, u64)>,
+    /// α requests made so far by this process.
+    requests: u64,
     stopped: bool,
 }
 
@@ -31,6 +34,8 @@ struct Shared {
 pub struct Progress {
     inner: Arc<Shared>,
     keep_metrics: usize,
+    /// Random per process: the base of its α request ids.
+    instance: u64,
 }
 
 /// Order of the plan's phases (teacher < il < rl), for "has this phase been started".
@@ -52,6 +57,7 @@ impl Progress {
                 wake: Condvar::new(),
             }),
             keep_metrics: keep_metrics.max(1),
+            instance: std::collections::hash_map::RandomState::new().build_hasher().finish(),
         }
     }
 
@@ -113,17 +119,28 @@ impl Progress {
     }
 
     /// Asks the coordinator for α computed from an evaluation of policy `version` and blocks
-    /// until it arrives: `(α, r_init)`. None when the run was stopped instead.
+    /// until the answer to this request arrives: `(α, r_init)`. None when the run was stopped
+    /// instead.
     pub fn request_alpha(&self, version: u64) -> Option<(f64, Option<f64>)> {
-        self.mail().alpha = None;
-        self.update(|p| p.alpha_request_version = Some(version));
+        let id = {
+            let mut m = self.mail();
+            m.alpha = None;
+            m.requests += 1;
+            self.instance.wrapping_add(m.requests).max(1)
+        };
+        self.update(|p| {
+            p.alpha_request_version = Some(version);
+            p.alpha_request_id = id;
+        });
         let mut m = self.mail();
         let got = loop {
             if m.stopped {
                 break None;
             }
-            if let Some(a) = m.alpha.take() {
-                break Some(a);
+            match m.alpha.take() {
+                Some((a, r_init, answers)) if answers == id => break Some((a, r_init)),
+                Some((_, _, answers)) => tracing::warn!(answers, id, "dropped an α for another request"),
+                None => {}
             }
             m = self.inner.wake.wait(m).unwrap_or_else(|p| p.into_inner());
         };
@@ -171,7 +188,7 @@ impl LearnerService for LearnerControl {
         if let Some(a) = r.alpha {
             // Recorded for the status in every phase; the RL phase also waits for it.
             self.progress.update(|p| p.alpha = Some(a));
-            self.progress.deliver(|m| m.alpha = Some((a, r.r_init)));
+            self.progress.deliver(|m| m.alpha = Some((a, r.r_init, r.alpha_request_id)));
         }
         if rank(r.start_phase) > 0 {
             self.progress.deliver(|m| m.start_phase = m.start_phase.max(r.start_phase));
@@ -181,5 +198,66 @@ impl LearnerService for LearnerControl {
             self.stop.notify_one();
         }
         Ok(Response::new(ControlResponse {}))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::Duration;
+
+    use super::*;
+
+    fn control(progress: &Progress) -> LearnerControl {
+        LearnerControl { progress: progress.clone(), stop: Arc::new(Notify::new()) }
+    }
+
+    fn alpha_for(id: u64, alpha: f64) -> Request<ControlRequest> {
+        Request::new(ControlRequest {
+            alpha: Some(alpha),
+            r_init: Some(10.0),
+            alpha_request_id: id,
+            ..ControlRequest::default()
+        })
+    }
+
+    /// The id of the request the training thread is waiting on (polled: it asks from its thread).
+    fn pending_request(p: &Progress) -> u64 {
+        for _ in 0..500 {
+            let s = p.snapshot(&GetProgressRequest::default());
+            if s.alpha_request_version.is_some() {
+                return s.alpha_request_id;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        panic!("no α request");
+    }
+
+    /// A learner restarted from the same checkpoint asks for the same policy version again; its
+    /// request has a new id, so the coordinator answers it, and an α sent for the dead process's
+    /// request is not taken as the answer.
+    #[tokio::test]
+    async fn an_alpha_answers_only_its_own_request() {
+        let (dead, restarted) =
+            (Progress::new(LearnerProgress::default(), 8), Progress::new(LearnerProgress::default(), 8));
+        let waiting = {
+            let p = dead.clone();
+            std::thread::spawn(move || p.request_alpha(3))
+        };
+        let old_id = pending_request(&dead);
+        drop(control(&dead).control(alpha_for(old_id, 0.5)).await.unwrap());
+        assert_eq!(waiting.join().unwrap(), Some((0.5, Some(10.0))));
+
+        let waiting = {
+            let p = restarted.clone();
+            std::thread::spawn(move || p.request_alpha(3))
+        };
+        let new_id = pending_request(&restarted);
+        assert_ne!(new_id, old_id, "the same version asked again is a new request");
+        drop(control(&restarted).control(alpha_for(old_id, 0.5)).await.unwrap());
+        std::thread::sleep(Duration::from_millis(20));
+        assert!(!waiting.is_finished(), "an α for another request is not the answer");
+        drop(control(&restarted).control(alpha_for(new_id, 1.25)).await.unwrap());
+        assert_eq!(waiting.join().unwrap(), Some((1.25, Some(10.0))));
+        assert_eq!(restarted.snapshot(&GetProgressRequest::default()).alpha_request_version, None);
     }
 }

@@ -33,7 +33,7 @@ use crate::service::hub::PolicyHub;
 use crate::service::ledger::Ledger;
 use crate::service::progress::Progress;
 use crate::service::run::io_err;
-use crate::service::sink::{BatchShape, LearnerSink};
+use crate::service::sink::{Admission, BatchShape, LearnerSink, pacing};
 use crate::service::source::GrpcSource;
 use crate::teacher::EpisodeSummary;
 
@@ -69,6 +69,7 @@ pub struct RlPhase<'a> {
     pub device: Device,
     pub checkpoint_every: u64,
     pub queue: usize,
+    pub max_policy_lag: u64,
 }
 
 pub struct RlWires {
@@ -147,12 +148,14 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
         critic_obs_dim: TEACHER_OBS_DIM,
         action_dim: 4,
     };
-    let mut source = GrpcSource::new(spec, (Phase::Rl, mode, h), rx, w.version.clone(), w.hub.clone());
+    let (pacing, position) = pacing(ph.max_policy_lag);
+    let mut source =
+        GrpcSource::new(spec, (Phase::Rl, mode, h), (rx, position), w.version.clone(), w.hub.clone());
     w.sink.switch(
         shape,
         Ledger::new(cfg.total_steps, st.accepted, cfg.num_envs, cfg.rollout_steps),
         tx,
-        false,
+        Admission::Paced(pacing),
     );
     let report = |l: &PpoLearner, st: &RlState, wall: f64, done: bool| {
         let (hy, v) = (l.hyper.clone(), published(l, st));
@@ -199,6 +202,8 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
         let t0 = Instant::now();
         source.next_rollout(&mut batch)?;
         let t1 = Instant::now();
+        // Versions between the oldest piece's policy and the one this update changes.
+        let lag = published(&learner, &st).saturating_sub(batch.meta.policy_version);
         st.accepted += batch.len() as u64;
         if st.warmed {
             let hyper = learner.hyper.clone();
@@ -237,6 +242,7 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
             put("losses/explained_variance", f64::from(u.explained_variance));
             put("perf/wait_s", (t1 - t0).as_secs_f64());
             put("perf/update_s", t1.elapsed().as_secs_f64());
+            put("perf/policy_lag", lag as f64);
             w.progress.push_metrics(m);
         } else {
             // Warm up the critic's observation statistics on one rollout first, as

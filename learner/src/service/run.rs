@@ -27,7 +27,7 @@ use crate::rollout::{RolloutBatch, RolloutSource, SourceSpec};
 use crate::service::hub::PolicyHub;
 use crate::service::ledger::Ledger;
 use crate::service::progress::{LearnerControl, Progress};
-use crate::service::sink::{BatchShape, LearnerSink};
+use crate::service::sink::{BatchShape, LearnerSink, pacing};
 use crate::service::source::GrpcSource;
 use crate::teacher::{EpisodeSummary, TeacherConfig};
 
@@ -369,7 +369,8 @@ pub async fn run_teacher(
     ));
     let ledger = Ledger::new(cfg.total_steps, state.accepted, cfg.num_envs, cfg.rollout_steps);
     let (tx, rx) = mpsc::channel(svc.queue_batches.max(1));
-    let sink = LearnerSink::new(shape, version.clone(), ledger, tx);
+    let (pacing, position) = pacing(svc.max_policy_lag);
+    let sink = LearnerSink::new(shape, version.clone(), ledger, (tx, pacing));
     let sink_handle = sink.clone();
     let ingest = IngestService::new(sink, svc.ingest_config());
     let progress = Progress::new(
@@ -387,7 +388,8 @@ pub async fn run_teacher(
     );
     let control = LearnerControl { progress: progress.clone(), stop: Arc::new(Notify::new()) };
 
-    let source = GrpcSource::new(spec, (Phase::Teacher, ObsMode::State, 0), rx, version, hub.clone());
+    let meta = (Phase::Teacher, ObsMode::State, 0);
+    let source = GrpcSource::new(spec, meta, (rx, position), version, hub.clone());
     let trainer = Trainer {
         cfg: cfg.clone(),
         svc: svc.clone(),

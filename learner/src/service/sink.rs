@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use proto::{CriticInput, ObsMode, Phase, ValidatedBatch};
-use tokio::sync::{Mutex, mpsc};
+use tokio::sync::{Mutex, mpsc, watch};
 use transport::ingest::{Accepted, BatchSink, SinkRejection, VersionCell};
 
 use crate::rollout::RolloutBatch;
@@ -38,13 +38,77 @@ pub enum Piece {
     Labelled(LabelledPiece),
 }
 
+/// Which batches of a valid shape a phase takes, by the policy version that collected them.
+#[derive(Debug)]
+pub enum Admission {
+    /// Only batches of exactly the current version (a DAgger round's data must come from that
+    /// round's student and β).
+    ExactVersion,
+    /// PPO: batches no more than the pacing's `max_lag` versions old when they are trained on.
+    Paced(Pacing),
+}
+
+/// The PPO trainer's position, which the sink paces batches by. The ingest checks a batch's lag
+/// when it arrives, but a batch then waits in the queue behind whole iterations, and each
+/// iteration's update publishes one more version: with actors faster than the update, the
+/// teacher phase trained on data 4 versions old under `max_policy_lag = 1`. Made by [`pacing`].
+#[derive(Debug)]
+pub struct Pacing {
+    /// (index of the iteration the trainer is receiving or updating on, counted from the
+    /// phase's ledger's start; the version it started receiving it under)
+    position: watch::Receiver<(u64, u64)>,
+    max_lag: u64,
+}
+
+/// The trainer's side of [`Pacing`], held by the [`GrpcSource`](super::source::GrpcSource).
+/// Dropping it (the trainer is gone) releases any batch the sink holds back.
+#[derive(Debug)]
+pub struct TrainerPosition(watch::Sender<(u64, u64)>);
+
+/// A pacing of PPO batches at `max_lag` versions, and the position the trainer reports to it.
+pub fn pacing(max_lag: u64) -> (Pacing, TrainerPosition) {
+    let (tx, rx) = watch::channel((0, 0));
+    (Pacing { position: rx, max_lag }, TrainerPosition(tx))
+}
+
+impl TrainerPosition {
+    /// The trainer starts to receive iteration `index` under `version`, just published.
+    pub fn receiving(&self, index: u64, version: u64) {
+        self.0.send_replace((index, version));
+    }
+}
+
+impl Pacing {
+    /// Versions between a batch of `batch_version` and the policy it will update in iteration
+    /// `index`: each iteration before it publishes one version. Negative for an actor that already
+    /// holds a version the trainer has published but not yet started receiving under.
+    fn lag_when_trained(&self, batch_version: u64, index: u64) -> i64 {
+        let (at, version) = *self.position.borrow();
+        (version as i64 - batch_version as i64) + (index as i64 - at as i64)
+    }
+
+    /// Waits until a batch of the trainer's newest policy would fit iteration `index`; false when
+    /// the trainer has gone. Holding back a stale batch holds back its actor, which would
+    /// otherwise collect batch after batch that cannot be used (the lag of a queued slot does not
+    /// shrink as the trainer moves: the version moves with it).
+    async fn wait_for_room(&mut self, index: u64) -> bool {
+        loop {
+            let at = self.position.borrow_and_update().0;
+            if index.saturating_sub(at) <= self.max_lag {
+                return true;
+            }
+            if self.position.changed().await.is_err() {
+                return false;
+            }
+        }
+    }
+}
+
 struct Active {
     shape: BatchShape,
     ledger: Ledger,
     tx: mpsc::Sender<Piece>,
-    /// Only batches of exactly the current version count (a DAgger round's data must come from
-    /// that round's student and β).
-    exact_version: bool,
+    admission: Admission,
 }
 
 /// Clones share the state: the ingest service holds one, the phase driver switches another.
@@ -59,10 +123,16 @@ pub struct LearnerSink {
 }
 
 impl LearnerSink {
-    /// A sink serving one phase (Phase I's learner).
-    pub fn new(shape: BatchShape, version: VersionCell, ledger: Ledger, tx: mpsc::Sender<Piece>) -> Self {
+    /// A sink serving one PPO phase (Phase I's learner).
+    pub fn new(
+        shape: BatchShape,
+        version: VersionCell,
+        ledger: Ledger,
+        (tx, pacing): (mpsc::Sender<Piece>, Pacing),
+    ) -> Self {
         let s = Self::idle(version);
-        *s.active.try_lock().expect("new") = Some(Active { shape, ledger, tx, exact_version: false });
+        let admission = Admission::Paced(pacing);
+        *s.active.try_lock().expect("new") = Some(Active { shape, ledger, tx, admission });
         s
     }
 
@@ -73,10 +143,10 @@ impl LearnerSink {
 
     /// From now on take batches of `shape` into `tx` until `ledger` is done. Call from the
     /// training thread (blocking).
-    pub fn switch(&self, shape: BatchShape, ledger: Ledger, tx: mpsc::Sender<Piece>, exact_version: bool) {
+    pub fn switch(&self, shape: BatchShape, ledger: Ledger, tx: mpsc::Sender<Piece>, admission: Admission) {
         let mut active = self.active.blocking_lock();
         if !self.shut.load(Ordering::Acquire) {
-            *active = Some(Active { shape, ledger, tx, exact_version });
+            *active = Some(Active { shape, ledger, tx, admission });
         }
     }
 
@@ -102,7 +172,7 @@ impl LearnerSink {
                 b.tag.phase, s.phase
             )));
         }
-        if a.exact_version && b.tag.policy_version != self.version.get() {
+        if matches!(a.admission, Admission::ExactVersion) && b.tag.policy_version != self.version.get() {
             return Err(SinkRejection::Unavailable(format!(
                 "batch of policy v{}, this round collects with v{} only",
                 b.tag.policy_version,
@@ -145,6 +215,20 @@ impl BatchSink for LearnerSink {
             // the trainer is gone; nothing it did not train on is reported as accepted
             return Err(SinkRejection::Unavailable("the learner has stopped taking batches".into()));
         };
+        // After the wait, when the trainer has moved on as far as it will before this claim.
+        let index = active.ledger.iteration();
+        if let Admission::Paced(p) = &mut active.admission {
+            let v = batch.tag.policy_version;
+            let lag = p.lag_when_trained(v, index);
+            if lag > p.max_lag as i64 {
+                if !p.wait_for_room(index).await {
+                    return Err(SinkRejection::Unavailable("the learner has stopped taking batches".into()));
+                }
+                return Err(SinkRejection::Stale(format!(
+                    "batch of policy v{v} would be trained {lag} versions later, in iteration {index}"
+                )));
+            }
+        }
         let Some((envs, steps)) = active.ledger.claim(batch.envs) else {
             return Err(SinkRejection::Unavailable("the phase budget is reached".into()));
         };
@@ -167,9 +251,14 @@ mod tests {
 
     use super::*;
 
-    /// A sink that trains batches shaped like `b` (of its version) into a queue of `queue` pieces:
-    /// iterations of 4 columns (two batches of 2 envs × 4 steps), budget two iterations.
-    fn sink_taking(b: &ValidatedBatch, queue: usize) -> (LearnerSink, mpsc::Receiver<Piece>) {
+    /// A sink that trains batches shaped like `b` (of its version, the learner's) into a queue of
+    /// `queue` pieces: iterations of 4 columns (two batches of 2 envs × 4 steps), a budget of
+    /// `iterations`, PPO's admission with `max_policy_lag` 1.
+    fn sink_taking(
+        b: &ValidatedBatch,
+        queue: usize,
+        iterations: u64,
+    ) -> (LearnerSink, mpsc::Receiver<Piece>, TrainerPosition) {
         let shape = BatchShape {
             phase: b.tag.phase,
             obs_mode: b.obs_mode,
@@ -182,7 +271,10 @@ mod tests {
         let (tx, rx) = mpsc::channel(queue);
         let version = VersionCell::default();
         version.set(b.tag.policy_version);
-        (LearnerSink::new(shape, version, Ledger::new(32, 0, 4, 4), tx), rx)
+        let (pacing, position) = pacing(1);
+        position.receiving(0, b.tag.policy_version);
+        let ledger = Ledger::new(16 * iterations, 0, 4, 4);
+        (LearnerSink::new(shape, version, ledger, (tx, pacing)), rx, position)
     }
 
     /// A batch whose accept is dropped while it waits for a full queue (its actor died) claims
@@ -192,7 +284,7 @@ mod tests {
         let batch = |seed| {
             proto::fixtures::teacher_batch(4, 2, seed).validate(&proto::BatchLimits::default()).unwrap()
         };
-        let (sink, mut rx) = sink_taking(&batch(1), 1);
+        let (sink, mut rx, ..) = sink_taking(&batch(1), 1, 2);
         let mut cx = Context::from_waker(Waker::noop());
         let mut poll_once = |b| match pin!(sink.accept(b)).poll(&mut cx) {
             Poll::Ready(r) => Some(r.map(|a| a.samples)),
@@ -215,7 +307,7 @@ mod tests {
         let batch = |h, seed| {
             proto::fixtures::student_batch(4, 2, h, seed).validate(&proto::BatchLimits::default()).unwrap()
         };
-        let (sink, mut rx) = sink_taking(&batch(8, 1), 4);
+        let (sink, mut rx, ..) = sink_taking(&batch(8, 1), 4, 2);
         let mut cx = Context::from_waker(Waker::noop());
         let mut poll_once = |b| match pin!(sink.accept(b)).poll(&mut cx) {
             Poll::Ready(r) => r.map(|a| a.samples),
@@ -227,5 +319,42 @@ mod tests {
         }
         assert!(rx.try_recv().is_err(), "nothing reached the trainer");
         assert_eq!(poll_once(batch(8, 3)), Ok(8), "the first accepted batch claims from zero");
+    }
+
+    /// A batch that would wait in the queue behind whole iterations, and be trained on more than
+    /// `max_policy_lag` versions after its policy, is held back (and its actor with it) until the
+    /// trainer moves on, then refused as stale, claiming nothing; a batch of the new version then
+    /// fills that iteration. A held batch is released when the trainer goes.
+    #[test]
+    fn a_batch_queued_past_the_policy_lag_is_held_then_stale() {
+        let batch = |version, seed| {
+            let mut b = proto::fixtures::teacher_batch(4, 2, seed);
+            b.tag.policy_version = version;
+            b.validate(&proto::BatchLimits::default()).unwrap()
+        };
+        fn poll<F: Future>(f: std::pin::Pin<&mut F>) -> Poll<F::Output> {
+            f.poll(&mut Context::from_waker(Waker::noop()))
+        }
+        let (sink, mut rx, position) = sink_taking(&batch(5, 1), 8, 4);
+        let accept_now = |b| match poll(pin!(sink.accept(b))) {
+            Poll::Ready(r) => r.map(|a| a.samples),
+            Poll::Pending => panic!("the queue has room and the batch is fresh"),
+        };
+        // The trainer receives iteration 0 under v5: iterations 0 and 1 take v5 (lag 0 and 1).
+        for seed in 2..6 {
+            assert_eq!(accept_now(batch(5, seed)), Ok(8), "seed {seed}");
+        }
+        let mut held = pin!(sink.accept(batch(5, 6)));
+        assert!(poll(held.as_mut()).is_pending(), "iteration 2 would train v5 two versions later");
+        position.receiving(1, 6);
+        let r = poll(held.as_mut());
+        assert!(matches!(&r, Poll::Ready(Err(SinkRejection::Stale(m))) if m.contains("2 versions")), "{r:?}");
+        assert_eq!(accept_now(batch(6, 7)), Ok(8), "iteration 2 starts with v6, lag 1");
+        assert_eq!(accept_now(batch(6, 8)), Ok(8));
+        let mut held = pin!(sink.accept(batch(6, 9)));
+        assert!(poll(held.as_mut()).is_pending(), "iteration 3 would train v6 two versions later");
+        drop(position);
+        assert!(matches!(poll(held.as_mut()), Poll::Ready(Err(SinkRejection::Unavailable(_)))));
+        assert_eq!(std::iter::from_fn(|| rx.try_recv().ok()).count(), 6, "only accepted batches queued");
     }
 }

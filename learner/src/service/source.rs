@@ -10,7 +10,7 @@ use crate::error::LearnerError;
 use crate::rollout::{RolloutBatch, RolloutSource, SourceSpec};
 use crate::service::hub::PolicyHub;
 use crate::service::merge::merge_columns;
-use crate::service::sink::Piece;
+use crate::service::sink::{Piece, TrainerPosition};
 
 pub struct GrpcSource {
     spec: SourceSpec,
@@ -18,6 +18,9 @@ pub struct GrpcSource {
     obs_mode: ObsMode,
     history_len: usize,
     rx: mpsc::Receiver<Piece>,
+    /// Told the index of each iteration as the trainer starts to receive it.
+    position: TrainerPosition,
+    iteration: u64,
     version: VersionCell,
     hub: PolicyHub,
     pieces: Vec<RolloutBatch>,
@@ -27,11 +30,12 @@ impl GrpcSource {
     pub fn new(
         spec: SourceSpec,
         (phase, obs_mode, history_len): (proto::Phase, ObsMode, usize),
-        rx: mpsc::Receiver<Piece>,
+        (rx, position): (mpsc::Receiver<Piece>, TrainerPosition),
         version: VersionCell,
         hub: PolicyHub,
     ) -> Self {
-        Self { spec, phase, obs_mode, history_len, rx, version, hub, pieces: Vec::new() }
+        let pieces = Vec::new();
+        Self { spec, phase, obs_mode, history_len, rx, position, iteration: 0, version, hub, pieces }
     }
 }
 
@@ -57,6 +61,8 @@ impl RolloutSource for GrpcSource {
     /// exactly), then merges them. The last iteration of a phase may have fewer than `t_len` steps.
     fn next_rollout(&mut self, batch: &mut RolloutBatch) -> Result<(), LearnerError> {
         self.pieces.clear();
+        self.position.receiving(self.iteration, self.version.get());
+        self.iteration += 1;
         let mut cols = 0;
         while cols < self.spec.n_envs {
             let piece = match self.rx.blocking_recv() {

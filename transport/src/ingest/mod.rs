@@ -123,12 +123,20 @@ impl<S: BatchSink> IngestService<S> {
                 summary.accepted_samples += a.samples;
                 Ok(())
             }
+            Err(SinkRejection::Stale(why)) => {
+                self.counters.rejected(RejectReason::Stale, claimed);
+                summary.stale_batches += 1;
+                summary.stale_samples += claimed;
+                tracing::debug!(actor, seq, %why, "dropped a transition batch that would train stale");
+                Ok(())
+            }
             Err(r) => {
                 self.counters.rejected(RejectReason::Sink, claimed);
                 let msg = format!("batch seq {seq} from actor {actor} refused by the learner: {r}");
                 Err(match r {
                     SinkRejection::Mismatch(_) => Status::invalid_argument(msg),
-                    SinkRejection::Unavailable(_) => {
+                    // (Stale is answered above.)
+                    SinkRejection::Unavailable(_) | SinkRejection::Stale(_) => {
                         let mut s = Status::unavailable(msg);
                         s.metadata_mut().insert(NOT_COLLECTING_KEY, "1".parse().expect("ascii"));
                         s

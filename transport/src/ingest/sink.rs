@@ -26,6 +26,11 @@ pub enum SinkRejection {
     /// again later.
     #[error("{0}")]
     Unavailable(String),
+    /// The batch would be trained on more than `max_policy_lag` versions after the policy that
+    /// collected it (batches queued ahead of it age while they wait): dropped and counted as
+    /// stale, as at arrival, not the sender's error.
+    #[error("{0}")]
+    Stale(String),
 }
 
 /// The learner's side of ingest. `accept` is async so that a full buffer can make the stream
