@@ -61,7 +61,11 @@ pub struct FinetuneConfig {
     /// 32 trials, which are also the first 32 of the final table's, chose a policy that was lucky
     /// on those starts (seed 2 of the paper preset: 104.8 there, below its init on five
     /// disjoint seeds). `trials = 0` ranks by `eval` itself. A partial `[select]` table overlays
-    /// this default, so it keeps its own seed.
+    /// this default, so it keeps its own seed. Its trials are as long as the final table's (3000
+    /// steps): on 1500 (about 3 of the 10 laps) a realistic-mode student's selection kept a policy
+    /// that flies the first laps and crashes in later ones, 93.6 % against its init's 98.0 % on
+    /// the final protocol; ranked on 3000 steps, the same run kept one at 98.2 %
+    /// (docs/results.md, "Selecting on the whole trial").
     #[serde(deserialize_with = "finetune_select")]
     pub select: EvalConfig,
     /// Iterations between curve evaluations of the non-adaptive methods (0: none).
@@ -97,7 +101,7 @@ impl Default for FinetuneConfig {
             pirlnav: PirlnavConfig::default(),
             // 32 trials: α from 16 was noisy enough to trigger the rate rule by luck.
             eval: EvalConfig { trials: 32, max_steps: 1500, ..EvalConfig::default() },
-            select: EvalConfig { trials: 100, max_steps: 1500, seed: SELECT_SEED, ..EvalConfig::default() },
+            select: EvalConfig { trials: 100, max_steps: 3000, seed: SELECT_SEED, ..EvalConfig::default() },
             eval_every: 10,
             checkpoint_every: 25,
         }
