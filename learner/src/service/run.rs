@@ -403,7 +403,8 @@ pub async fn run_teacher(
     let interrupted =
         "stopped before the phase budget was reached (the checkpoint is kept: restart to resume)";
     let serve = Serving { svc, token, listener, ingest, sink: sink_handle, hub, control, shutdown };
-    serve.while_training(interrupted, move || trainer.run()).await
+    let outcome = serve.while_training(interrupted, move || trainer.run().map(Some)).await?;
+    outcome.ok_or_else(|| LearnerError::Source(interrupted.into()))
 }
 
 /// The learner's three services (ingest, policy, progress/control) on one listener.
@@ -421,13 +422,16 @@ pub(crate) struct Serving<'a, S> {
 
 impl<S: Future<Output = ()> + Send> Serving<'_, S> {
     /// Serves while `train` runs on a blocking thread, then goes on serving (the final policy
-    /// and progress) until the coordinator's `Control { stop }` or `shutdown`. The server ending
-    /// first (shutdown) is the error `interrupted`.
+    /// and progress) until the coordinator's `Control { stop }` or `shutdown`. `train` returns
+    /// `None` when it was stopped before its job was done. The server ending first (shutdown) is
+    /// the error `interrupted`, unless `train` then returns its finished job: the coordinator
+    /// stops the run as soon as the learner reports its last phase done, which can be before the
+    /// thread has returned.
     pub async fn while_training<T: Send + 'static>(
         self,
         interrupted: &str,
-        train: impl FnOnce() -> Result<T, LearnerError> + Send + 'static,
-    ) -> Result<T, LearnerError> {
+        train: impl FnOnce() -> Result<Option<T>, LearnerError> + Send + 'static,
+    ) -> Result<Option<T>, LearnerError> {
         let stop = self.control.stop.clone();
         let (sink, progress) = (self.sink, self.control.progress.clone());
         let shutdown = self.shutdown;
@@ -444,6 +448,8 @@ impl<S: Future<Output = ()> + Send> Serving<'_, S> {
         tokio::pin!(serve);
         let mut train = tokio::task::spawn_blocking(train);
         let outcome = tokio::select! {
+            biased;
+            t = &mut train => t.map_err(|e| LearnerError::Source(format!("training thread: {e}")))??,
             r = &mut serve => {
                 // The trainer may be waiting for the coordinator (α, a phase start) or for pieces
                 // (its queue's sender lives in the sink): end both waits and let it return, else
@@ -456,17 +462,70 @@ impl<S: Future<Output = ()> + Send> Serving<'_, S> {
                 if tokio::time::timeout(bound, sink.shut()).await.is_err() {
                     tracing::warn!("the sink stayed locked for {bound:?}");
                 }
-                // Whatever it returns now is the interruption's result (a plan's `None`, an
-                // error from its emptied queue), so it is not kept.
-                if tokio::time::timeout(bound, &mut train).await.is_err() {
-                    tracing::warn!("the training thread did not stop within {bound:?}; leaving it");
-                }
+                // Only a finished job is kept: anything else it returns now is the interruption's
+                // result (a plan's `None`, an error from its emptied queue).
+                let finished = match tokio::time::timeout(bound, &mut train).await {
+                    Ok(Ok(Ok(Some(done)))) => Some(done),
+                    Ok(_) => None,
+                    Err(_) => {
+                        tracing::warn!("the training thread did not stop within {bound:?}; leaving it");
+                        None
+                    }
+                };
                 r.map_err(|e| LearnerError::Source(e.to_string()))?;
-                return Err(LearnerError::Source(interrupted.into()));
+                return match finished {
+                    Some(done) => Ok(Some(done)),
+                    None => Err(LearnerError::Source(interrupted.into())),
+                };
             }
-            t = &mut train => t.map_err(|e| LearnerError::Source(format!("training thread: {e}")))??,
         };
         serve.await.map_err(|e| LearnerError::Source(e.to_string()))?;
         Ok(outcome)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Runs `train` under a learner server whose `Control { stop }` the job itself sends, as the
+    /// coordinator does once the learner reports its last phase done.
+    async fn serve_stopped_by(
+        job: impl FnOnce() -> Result<Option<u32>, LearnerError> + Send + 'static,
+    ) -> Result<Option<u32>, LearnerError> {
+        let svc = LearnerServiceConfig::default();
+        let sink = LearnerSink::idle(VersionCell::default());
+        let control = LearnerControl {
+            progress: Progress::new(LearnerProgress::default(), 8),
+            stop: Arc::new(Notify::new()),
+        };
+        let stop = control.stop.clone();
+        let serving = Serving {
+            svc: &svc,
+            token: None,
+            listener: TcpListener::bind("127.0.0.1:0").await.unwrap(),
+            ingest: IngestService::new(sink.clone(), svc.ingest_config()),
+            sink,
+            hub: PolicyHub::empty(),
+            control,
+            shutdown: std::future::pending(),
+        };
+        serving
+            .while_training("interrupted", move || {
+                stop.notify_one();
+                // The server is gone before the job returns.
+                std::thread::sleep(Duration::from_millis(200));
+                job()
+            })
+            .await
+    }
+
+    /// A job that finishes after the server has stopped is kept; one that returns `None` (it was
+    /// stopped first) is the interruption.
+    #[tokio::test]
+    async fn a_job_finished_as_the_stop_arrives_is_not_an_interruption() {
+        assert_eq!(serve_stopped_by(|| Ok(Some(7))).await.unwrap(), Some(7));
+        let r = serve_stopped_by(|| Ok(None)).await;
+        assert!(matches!(&r, Err(LearnerError::Source(m)) if m == "interrupted"), "{r:?}");
     }
 }
