@@ -138,7 +138,8 @@ impl Progress {
                 break None;
             }
             match m.alpha.take() {
-                Some((a, r_init, answers)) if answers == id => break Some((a, r_init)),
+                // 0: a coordinator that predates request ids.
+                Some((a, r_init, answers)) if answers == id || answers == 0 => break Some((a, r_init)),
                 Some((_, _, answers)) => tracing::warn!(answers, id, "dropped an α for another request"),
                 None => {}
             }

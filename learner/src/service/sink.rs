@@ -72,7 +72,7 @@ pub fn pacing(max_lag: u64) -> (Pacing, TrainerPosition) {
 }
 
 impl TrainerPosition {
-    /// The trainer starts to receive iteration `index` under `version`, just published.
+    /// The trainer's next (or current) iteration is `index`, trained under `version`.
     pub fn receiving(&self, index: u64, version: u64) {
         self.0.send_replace((index, version));
     }

@@ -47,6 +47,10 @@ impl RolloutSource for GrpcSource {
     /// Publishes the weights (a repeated version is already out). The version cell moves first, so an actor that already fetched the
     /// new version can never be told that its batches come from the future.
     fn set_policy(&mut self, policy: &Policy, version: u64) -> Result<(), LearnerError> {
+        // The next iteration is trained under `version`: from the phase's first publish on, not
+        // only from its first rollout (Algorithm 1 evaluates r_init between the two, while the
+        // actors fill the queue).
+        self.position.receiving(self.iteration, version);
         if version == self.hub.current().version && self.hub.has_policy() {
             return Ok(());
         }
