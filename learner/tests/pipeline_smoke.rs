@@ -130,6 +130,7 @@ fn every_method_writes_a_complete_run_directory() {
                 rl.iter().filter_map(|l| Some((updates_done(l), l.get("select/mean_return")?))).collect();
             let n_eval = rl.iter().filter(|l| l.get("eval/mean_return").is_some()).count();
             assert_eq!(evals.len(), n_eval, "{method:?}: a selection for every evaluation");
+            assert_eq!(evals[0].0, 0, "{method:?}: the starting policy is a candidate");
             let top = evals.iter().fold(evals[0], |b, e| if e.1 > b.1 { *e } else { b });
             let best: learner::best::BestSoFar =
                 serde_json::from_slice(&std::fs::read(dir.join("rl/best.json")).unwrap()).unwrap();

@@ -7,9 +7,8 @@
 //! and PPO updates. Environments restart at every checkpoint boundary from a seed derived from
 //! (seed, segment), so a resumed run continues exactly where it stopped. Under `dir`:
 //! `checkpoint/` (the PPO learner's files + `finetune.json`), `best_policy.bin` + `best.json`
-//! (the best-evaluated policy of the phase on `rl.select`, its starting policy included, see
-//! [`BestSoFar`]) and,
-//! at the end, `policy.bin`.
+//! (the best-evaluated policy of the phase on `rl.select`, every method's starting policy
+//! included, see [`BestSoFar`]) and, at the end, `policy.bin`.
 
 use std::fs;
 use std::path::Path;
@@ -276,6 +275,14 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
         }
         metrics.write(&line)?;
         last_eval = Some(r);
+    } else if st.iteration == 0 && st.best.is_none() {
+        // Every method's selection starts from its starting policy, as Ours' does through r_init:
+        // a fine-tuning that only loses (vanilla's first update at lr 3e-4 moved its DAgger init
+        // by an approx KL of 3.7) keeps what it was given, and the methods' kept policies follow
+        // one rule.
+        let mut line = MetricsLine::new(PHASE, 0, 0);
+        last_eval = Some(evaluate_and_offer(s, &learner, &mut st.best, (0, 0), &mut line)?);
+        metrics.write(&line)?;
     }
 
     let mut source = source_for_segment(s, st.iteration / cfg.checkpoint_every as u64, st.source_rng)?;
