@@ -245,8 +245,6 @@ async fn serve_assignment(
     let sender = TransitionServiceClient::new(learner).max_encoding_message_size(64 << 20);
 
     let mut worker = Some(Worker::new(reg.actor_id, &assignment)?);
-    // The send in flight and the policy its batch was rolled out with (held on a refusal).
-    let mut in_flight: Option<(JoinHandle<SendResult>, Arc<Policy>)> = None;
     let mut backoff = Backoff::new(Duration::from_millis(50), Duration::from_secs(2), reg.actor_id);
     let mut hold = Hold::new(Duration::from_secs(1), Duration::from_secs(8));
     loop {
@@ -288,18 +286,16 @@ async fn serve_assignment(
         worker = Some(w);
         let batch = batch?;
         let samples = batch.samples() as u64;
-        if let Some((prev, sent_with)) = in_flight.take() {
-            match handle_send(prev.await, &mut backoff).await {
-                Answer::NotCollecting | Answer::Stale => hold.refused(&sent_with, Instant::now()),
-                Answer::Accepted => hold.accepted(),
-                Answer::Other => {}
-            }
-        }
-        in_flight = Some((spawn_send(sender.clone(), batch), policy));
+        let sent = spawn_send(sender.clone(), batch);
         shared.batches_sent.fetch_add(1, Ordering::Relaxed);
         shared.samples_sent.fetch_add(samples, Ordering::Relaxed);
         summary.batches_sent += 1;
         summary.samples_sent += samples;
+        match handle_send(sent.await, &mut backoff).await {
+            Answer::NotCollecting | Answer::Stale => hold.refused(&policy, Instant::now()),
+            Answer::Accepted => hold.accepted(),
+            Answer::Other => {}
+        }
     }
 }
 
