@@ -213,7 +213,8 @@ fn spawn_policy_watch(learner: AuthChannel, tx: watch::Sender<Option<Snapshot>>)
 type SendResult = Result<proto::v1::IngestSummary, tonic::Status>;
 
 /// One stream per batch: the learner's answer (accepted, stale, error) is known per batch, and no
-/// stream ever lives near the server's request timeout. One send overlaps the next rollout.
+/// stream ever lives near the server's request timeout. The actor awaits each answer before its
+/// next rollout: a batch the learner holds back holds the actor too.
 fn spawn_send(
     mut client: TransitionServiceClient<AuthChannel>,
     batch: proto::BatchData,
