@@ -275,7 +275,7 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
         }
         metrics.write(&line)?;
         last_eval = Some(r);
-    } else if st.iteration == 0 && st.best.is_none() {
+    } else if st.iteration == 0 && st.best.is_none() && cfg.eval_every > 0 {
         // Every method's selection starts from its starting policy, as Ours' does through r_init:
         // a fine-tuning that only loses (vanilla's first update at lr 3e-4 moved its DAgger init
         // by an approx KL of 3.7) keeps what it was given, and the methods' kept policies follow
