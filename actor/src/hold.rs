@@ -32,6 +32,12 @@ impl Hold {
         self.next = (self.next * 2).min(self.max);
     }
 
+    /// The learner took a batch but says the next one needs a newer policy than `policy`: hold
+    /// for `initial` (a new version is one update away), without lengthening later holds.
+    pub fn superseded(&mut self, policy: &Arc<Policy>, now: Instant) {
+        self.active = Some((policy.clone(), now + self.initial));
+    }
+
     /// The learner took a batch: the next refusal holds for `initial` again.
     pub fn accepted(&mut self) {
         self.next = self.initial;
@@ -90,5 +96,18 @@ mod tests {
         assert_eq!(h.remaining(&a, t0), None);
         h.refused(&a, t0);
         assert_eq!(h.remaining(&a, t0), Some(Duration::from_secs(1)));
+    }
+
+    #[test]
+    fn a_superseded_policy_holds_for_the_initial_time_without_lengthening_later_holds() {
+        let a = policy(1);
+        let t0 = Instant::now();
+        let mut h = Hold::new(Duration::from_secs(1), Duration::from_secs(4));
+        for _ in 0..3 {
+            h.superseded(&a, t0);
+            assert_eq!(h.remaining(&a, t0), Some(Duration::from_secs(1)));
+        }
+        h.refused(&a, t0);
+        assert_eq!(h.remaining(&a, t0), Some(Duration::from_secs(1)), "refusals still start at initial");
     }
 }

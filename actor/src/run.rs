@@ -276,7 +276,7 @@ async fn serve_assignment(
             continue;
         }
         shared.policy_version.store(snap.version, Ordering::Relaxed);
-        let policy = snap.policy.clone();
+        let (policy, used_version) = (snap.policy.clone(), snap.version);
         let mut w = worker.take().expect("worker is put back after every rollout");
         let (w, batch) = tokio::task::spawn_blocking(move || {
             let b = w.rollout(&snap);
@@ -294,7 +294,13 @@ async fn serve_assignment(
         summary.samples_sent += samples;
         match handle_send(sent.await, &mut backoff).await {
             Answer::NotCollecting | Answer::Stale => hold.refused(&policy, Instant::now()),
-            Answer::Accepted => hold.accepted(),
+            Answer::Accepted { next_useful_version } => {
+                hold.accepted();
+                if next_useful_version > used_version {
+                    // The learner's next slot needs the policy after this one: wait for it.
+                    hold.superseded(&policy, Instant::now());
+                }
+            }
             Answer::Other => {}
         }
     }
@@ -302,7 +308,10 @@ async fn serve_assignment(
 
 /// What the learner's answer to one batch means for the next rollout.
 enum Answer {
-    Accepted,
+    /// Taken; a next batch needs a policy of at least this version to be trained on.
+    Accepted {
+        next_useful_version: u64,
+    },
     /// The learner's sink is not collecting: hold (see [`Hold`]).
     NotCollecting,
     /// The batch was too old to train on: its policy has been superseded, so hold for the new
@@ -320,7 +329,11 @@ async fn handle_send(r: Result<SendResult, tokio::task::JoinError>, backoff: &mu
     let s = match r {
         Ok(Ok(summary)) => {
             backoff.reset();
-            return if summary.stale_batches > 0 { Answer::Stale } else { Answer::Accepted };
+            return if summary.stale_batches > 0 {
+                Answer::Stale
+            } else {
+                Answer::Accepted { next_useful_version: summary.next_useful_version }
+            };
         }
         Ok(Err(s)) => s,
         Err(e) => {

@@ -87,6 +87,12 @@ impl Pacing {
         (version as i64 - batch_version as i64) + (index as i64 - at as i64)
     }
 
+    /// The oldest policy version a batch filling iteration `index` may have.
+    fn oldest_useful(&self, index: u64) -> u64 {
+        let (at, version) = *self.position.borrow();
+        (version + index.saturating_sub(at)).saturating_sub(self.max_lag)
+    }
+
     /// Waits until a batch of the trainer's newest policy would fit iteration `index`; false when
     /// the trainer has gone. Holding back a stale batch holds back its actor, which would
     /// otherwise collect batch after batch that cannot be used (the lag of a queued slot does not
@@ -239,7 +245,11 @@ impl BatchSink for LearnerSink {
             Piece::Rollout(to_rollout(&batch, cut))
         };
         slot.send(piece);
-        Ok(Accepted { samples: (envs * steps) as u64 })
+        let next_useful_version = match &active.admission {
+            Admission::Paced(p) => p.oldest_useful(active.ledger.iteration()),
+            Admission::ExactVersion => 0,
+        };
+        Ok(Accepted { samples: (envs * steps) as u64, next_useful_version })
     }
 }
 
@@ -336,13 +346,16 @@ mod tests {
             f.poll(&mut Context::from_waker(Waker::noop()))
         }
         let (sink, mut rx, position) = sink_taking(&batch(5, 1), 8, 4);
-        let accept_now = |b| match poll(pin!(sink.accept(b))) {
-            Poll::Ready(r) => r.map(|a| a.samples),
+        let accept = |b| match poll(pin!(sink.accept(b))) {
+            Poll::Ready(r) => r.map(|a| (a.samples, a.next_useful_version)),
             Poll::Pending => panic!("the queue has room and the batch is fresh"),
         };
+        let accept_now = |b| accept(b).map(|(samples, _)| samples);
         // The trainer receives iteration 0 under v5: iterations 0 and 1 take v5 (lag 0 and 1).
-        for seed in 2..6 {
-            assert_eq!(accept_now(batch(5, seed)), Ok(8), "seed {seed}");
+        // Each answer names the oldest policy the next batch may have: once iteration 1 is full,
+        // iteration 2 needs v6, and the actors wait for it.
+        for (seed, next_useful) in [(2, 4), (3, 5), (4, 5), (5, 6)] {
+            assert_eq!(accept(batch(5, seed)), Ok((8, next_useful)), "seed {seed}");
         }
         let mut held = pin!(sink.accept(batch(5, 6)));
         assert!(poll(held.as_mut()).is_pending(), "iteration 2 would train v5 two versions later");

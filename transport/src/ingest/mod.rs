@@ -121,6 +121,7 @@ impl<S: BatchSink> IngestService<S> {
                 self.counters.accepted(a.samples);
                 summary.accepted_batches += 1;
                 summary.accepted_samples += a.samples;
+                summary.next_useful_version = summary.next_useful_version.max(a.next_useful_version);
                 Ok(())
             }
             Err(SinkRejection::Stale(why)) => {

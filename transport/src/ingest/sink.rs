@@ -13,6 +13,9 @@ pub struct Accepted {
     /// Samples counted towards the budget. May be fewer than the batch's T·E: a sink that is
     /// about to reach its phase budget can take only the part it still needs.
     pub samples: u64,
+    /// The oldest policy version the sink would still train a next batch of (0: any); see
+    /// `IngestSummary.next_useful_version`.
+    pub next_useful_version: u64,
 }
 
 /// Why a valid batch was refused by the sink.
@@ -84,7 +87,7 @@ impl BatchSink for ChannelSink {
             .send(batch)
             .await
             .map_err(|_| SinkRejection::Unavailable("the learner has stopped taking batches".into()))?;
-        Ok(Accepted { samples })
+        Ok(Accepted { samples, next_useful_version: 0 })
     }
 }
 
@@ -100,6 +103,6 @@ impl BatchSink for NoopSink {
     }
 
     async fn accept(&self, batch: ValidatedBatch) -> Result<Accepted, SinkRejection> {
-        Ok(Accepted { samples: batch.samples() as u64 })
+        Ok(Accepted { samples: batch.samples() as u64, next_useful_version: 0 })
     }
 }
