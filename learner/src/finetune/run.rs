@@ -262,27 +262,25 @@ pub fn run_finetune(s: &RlSetup<'_>, metrics: &mut MetricsSink<'_>) -> Result<Rl
     let batch_size = cfg.batch_size();
     let mut last_eval = None;
 
-    // Algorithm 1, line 2: execute the pretrained policy for r_init (with `Rollout` it is the
-    // warm-up's training return, measured below; the evaluation is still logged as a baseline).
+    // The starting policy is evaluated once, as the first candidate of every method's selection
+    // (a fine-tuning that only loses, as vanilla's first update at lr 3e-4 did with an approx KL
+    // of 3.7, keeps what it was given). For Ours it is Algorithm 1, line 2: r_init (with
+    // `Rollout` it is the warm-up's training return, measured below; the evaluation is still
+    // logged as a baseline).
     let alpha_source = cfg.adaptive.alpha_source;
-    if s.method == RlMethod::Ours && st.iteration == 0 && st.adaptive.is_none() {
+    let ours = s.method == RlMethod::Ours;
+    let evaluate_start = st.iteration == 0
+        && if ours { st.adaptive.is_none() } else { st.best.is_none() && cfg.eval_every > 0 };
+    if evaluate_start {
         let mut line = MetricsLine::new(PHASE, 0, 0);
         let r = evaluate_and_offer(s, &learner, &mut st.best, (0, 0), &mut line)?;
-        if alpha_source == AlphaSource::Eval {
+        if ours && alpha_source == AlphaSource::Eval {
             let state = AdaptiveState::new(&cfg.adaptive, r.mean_return);
             line.set("charts/r_init", state.r_init).set("charts/alpha", 1.0);
             st.adaptive = Some(state);
         }
         metrics.write(&line)?;
         last_eval = Some(r);
-    } else if st.iteration == 0 && st.best.is_none() && cfg.eval_every > 0 {
-        // Every method's selection starts from its starting policy, as Ours' does through r_init:
-        // a fine-tuning that only loses (vanilla's first update at lr 3e-4 moved its DAgger init
-        // by an approx KL of 3.7) keeps what it was given, and the methods' kept policies follow
-        // one rule.
-        let mut line = MetricsLine::new(PHASE, 0, 0);
-        last_eval = Some(evaluate_and_offer(s, &learner, &mut st.best, (0, 0), &mut line)?);
-        metrics.write(&line)?;
     }
 
     let mut source = source_for_segment(s, st.iteration / cfg.checkpoint_every as u64, st.source_rng)?;
