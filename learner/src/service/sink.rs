@@ -54,8 +54,8 @@ pub enum Admission {
 /// teacher phase trained on data 4 versions old under `max_policy_lag = 1`. Made by [`pacing`].
 #[derive(Debug)]
 pub struct Pacing {
-    /// (index of the iteration the trainer is receiving or updating on, counted from the
-    /// phase's ledger's start; the version it started receiving it under)
+    /// (index of the iteration the trainer trains next or is training, counted from the
+    /// phase's ledger's start; the version that iteration updates)
     position: watch::Receiver<(u64, u64)>,
     max_lag: u64,
 }
@@ -79,18 +79,22 @@ impl TrainerPosition {
 }
 
 impl Pacing {
-    /// Versions between a batch of `batch_version` and the policy it will update in iteration
-    /// `index`: each iteration before it publishes one version. Negative for an actor that already
-    /// holds a version the trainer has published but not yet started receiving under.
-    fn lag_when_trained(&self, batch_version: u64, index: u64) -> i64 {
+    /// The version iteration `index` will update: each iteration before it publishes one.
+    fn trained_under(&self, index: u64) -> i64 {
         let (at, version) = *self.position.borrow();
-        (version as i64 - batch_version as i64) + (index as i64 - at as i64)
+        version as i64 + (index as i64 - at as i64)
+    }
+
+    /// Versions between a batch of `batch_version` and the policy it will update in iteration
+    /// `index`. Negative for an actor that already holds a version the trainer has published but
+    /// not yet reported its position under.
+    fn lag_when_trained(&self, batch_version: u64, index: u64) -> i64 {
+        self.trained_under(index) - batch_version as i64
     }
 
     /// The oldest policy version a batch filling iteration `index` may have.
     fn oldest_useful(&self, index: u64) -> u64 {
-        let (at, version) = *self.position.borrow();
-        (version + index.saturating_sub(at)).saturating_sub(self.max_lag)
+        (self.trained_under(index) - self.max_lag as i64).max(0) as u64
     }
 
     /// Waits until a batch of the trainer's newest policy would fit iteration `index`; false when
