@@ -38,20 +38,31 @@ pub struct Evaluated {
     pub selection: Option<sim::EvalReport>,
 }
 
-/// Evaluates the policy the learner serves now (off the async runtime).
+/// Evaluates the policy the learner serves now for `phase` (off the async runtime).
+///
+/// A learner that reports a phase begun can still serve the previous phase's policy for a moment
+/// (it publishes the new one once the phase is set up); that is
+/// [`LearnerUnreachable`](CoordinatorError::LearnerUnreachable), to be tried again, and costs no
+/// evaluation.
 pub async fn evaluate(
     cfg: &RunConfig,
     policy: &mut PolicyServiceClient<AuthChannel>,
     client: &ClientConfig,
-    at_samples: u64,
+    (phase, at_samples): (Phase, u64),
 ) -> Result<Evaluated, CoordinatorError> {
     let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: None })).await;
     let snap = snap.map_err(|s| CoordinatorError::from_learner(&s))?.into_inner();
     if snap.unchanged {
         return Err(CoordinatorError::LearnerUnreachable("the learner has no policy to evaluate yet".into()));
     }
+    if snap.phase() != phase {
+        let (want, have) = (phase_name(phase), phase_name(snap.phase()));
+        return Err(CoordinatorError::LearnerUnreachable(format!(
+            "the learner serves the {have} phase's policy, not the {want} phase's yet"
+        )));
+    }
     let cfg = cfg.clone();
-    let (phase, version) = (snap.phase(), snap.version);
+    let version = snap.version;
     let student = snap.obs_mode() != ObsMode::State;
     let flights = cfg.plan.eval_flights;
     let weights = snap.weights;

@@ -14,7 +14,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use learner::best::BestSoFar;
-use learner::finetune::AdaptiveState;
+use learner::finetune::{AdaptiveState, RlMethod};
 use proto::v1::learner_service_client::LearnerServiceClient;
 use proto::v1::policy_service_client::PolicyServiceClient;
 use proto::v1::transition_service_client::TransitionServiceClient;
@@ -250,6 +250,19 @@ struct Driver<'a> {
     best: Option<BestSoFar>,
 }
 
+/// The accepted-sample count of a phase's first periodic evaluation. Vanilla fine-tuning and
+/// PIRLNav evaluate their starting policy at once, as the first candidate of the phase's
+/// selection (as the in-process pipeline does: a fine-tuning that only loses keeps what it was
+/// given); Ours' starting policy is already evaluated, as r_init, when the learner asks for it.
+fn first_eval(cfg: &RunConfig, phase: Phase) -> u64 {
+    let every = cfg.plan.eval_every_samples;
+    match (every, phase, cfg.plan.rl) {
+        (0, ..) => u64::MAX,
+        (_, Phase::Rl, Some(m)) if m != RlMethod::Ours => 0,
+        _ => every,
+    }
+}
+
 /// Where the coordinator keeps the fine-tuning phase's best-evaluated policy:
 /// `<run dir>/rl/best_policy.bin` + `best.json`, as the in-process pipeline does (PPO can lose a
 /// good policy late; the learner's `rl/policy.bin` is the last one).
@@ -258,7 +271,7 @@ pub fn best_rl_dir(run_dir: &Path) -> PathBuf {
 }
 
 impl Driver<'_> {
-    async fn eval_now(&mut self, c: &mut Clients, at: u64) -> Result<Evaluation, CoordinatorError> {
+    async fn eval_now(&mut self, c: &mut Clients, at: (Phase, u64)) -> Result<Evaluation, CoordinatorError> {
         let t0 = now_ns();
         let Evaluated { evaluation: e, flights, weights, selection } =
             evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
@@ -352,7 +365,7 @@ impl Driver<'_> {
         let (req, r_rollout) = match self.unsent.take() {
             Some((k, req, r)) if k == key => (req, r),
             _ => {
-                let e = self.eval_now(c, p.accepted_samples).await?;
+                let e = self.eval_now(c, (p.phase(), p.accepted_samples)).await?;
                 if e.policy_version != v {
                     // The learner published after asking: it asks again.
                     return Ok(());
@@ -446,27 +459,36 @@ impl Driver<'_> {
                 }
                 tracing::warn!(error = %e, "alpha not answered yet; trying again");
             }
-            let first_eval = if every > 0 { every } else { u64::MAX };
             let due = match self.next_eval.iter_mut().find(|n| n.0 == p.phase) {
                 Some(n) => n,
                 None => {
-                    self.next_eval.push((p.phase, first_eval));
+                    self.next_eval.push((p.phase, first_eval(self.cfg, p.phase())));
                     self.next_eval.last_mut().expect("pushed")
                 }
             };
             if p.accepted_samples >= due.1 && !p.phase_done && p.alpha_request_version.is_none() {
+                let was = due.1;
                 while due.1 <= p.accepted_samples {
                     due.1 = due.1.saturating_add(every);
                 }
-                // An evaluation can race a phase switch inside the learner; it is only a curve.
-                if let Err(e) = self.eval_now(c, p.accepted_samples).await {
-                    tracing::warn!(error = %e, "periodic evaluation skipped");
+                match self.eval_now(c, (p.phase(), p.accepted_samples)).await {
+                    Ok(_) => {}
+                    // Not yet possible (the learner restarting, or still serving the previous
+                    // phase's policy): due again at the next poll.
+                    Err(CoordinatorError::LearnerUnreachable(e)) => {
+                        tracing::debug!(error = %e, "periodic evaluation deferred");
+                        if let Some(n) = self.next_eval.iter_mut().find(|n| n.0 == p.phase) {
+                            n.1 = was;
+                        }
+                    }
+                    // An evaluation can race a phase switch inside the learner; it is only a curve.
+                    Err(e) => tracing::warn!(error = %e, "periodic evaluation skipped"),
                 }
             }
             let mut finished = false;
             if p.phase_done {
                 if !self.done.iter().any(|d| d.0 == p.phase) {
-                    match self.eval_now(c, p.accepted_samples).await {
+                    match self.eval_now(c, (p.phase(), p.accepted_samples)).await {
                         Err(CoordinatorError::LearnerUnreachable(e)) => {
                             tracing::warn!(error = %e, "final evaluation of the phase failed; trying again");
                             continue;
@@ -514,5 +536,29 @@ impl Driver<'_> {
                 return Ok(std::mem::take(&mut self.evals));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Vanilla fine-tuning and PIRLNav evaluate their starting policy as soon as the RL phase
+    /// begins (their selection's first candidate); Ours does through r_init, and every other
+    /// phase waits for its first period.
+    #[test]
+    fn only_a_fine_tuning_without_r_init_evaluates_its_start_at_once() {
+        let mut cfg = RunConfig::default();
+        cfg.plan.eval_every_samples = 1000;
+        for (method, rl_first) in
+            [(RlMethod::Ours, 1000), (RlMethod::Vanilla, 0), (RlMethod::Pirlnav, 0), (RlMethod::Scratch, 0)]
+        {
+            cfg.plan.rl = Some(method);
+            assert_eq!(first_eval(&cfg, Phase::Rl), rl_first, "{method:?}");
+            assert_eq!(first_eval(&cfg, Phase::Il), 1000, "{method:?}");
+            assert_eq!(first_eval(&cfg, Phase::Teacher), 1000, "{method:?}");
+        }
+        cfg.plan.eval_every_samples = 0;
+        assert_eq!(first_eval(&cfg, Phase::Rl), u64::MAX, "no periodic evaluations");
     }
 }
