@@ -168,9 +168,9 @@ fn a_restarted_learner_resumes_from_its_checkpoint() {
 
 /// SIGINT mid-phase: the learner stops serving and exits, its checkpoints kept; in a plan's last
 /// phase too, where it used to wait forever for its training thread, which waited for batches
-/// nobody could send any more.
+/// nobody could send any more. Started again, it resumes the phase where its checkpoint is.
 #[test]
-fn a_learner_interrupted_mid_phase_exits_and_keeps_its_checkpoint() {
+fn a_learner_interrupted_mid_phase_exits_and_resumes_from_its_checkpoint() {
     let dir = temp_dir("interrupt-learner");
     let budget = 16 * 32 * 48;
     let cfg = three_phase_config(&dir);
@@ -193,6 +193,23 @@ fn a_learner_interrupted_mid_phase_exits_and_keeps_its_checkpoint() {
     assert!(log.contains("stopped before the plan was done"), "{log}");
     let kept = accepted_in(&rl).unwrap();
     assert!(kept > 0 && kept < budget, "{kept}");
+
+    // Restarted on the same port, it reloads its finished phases and resumes the fine-tuning; the
+    // actors stay in the RL phase throughout (they used to be sent back to the teacher's and the
+    // imitation's phases as the learner passed through them).
+    let (learner2, _) = start_learner(&dir, &cfg, &laddr);
+    kids.0.push(learner2);
+    let mut coord = kids.0.remove(0);
+    let status = wait_exit(&mut coord, Duration::from_secs(120), "the coordinator to finish");
+    let log = strip_ansi(&log_of(&dir.join("coordinator.log")));
+    assert!(status.success(), "{log}");
+    assert!(log.contains(&format!("run finished: {0}/{0} samples", 2048 + 2048 + budget)), "{log}");
+    let moves: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("actors reassigned"))
+        .filter_map(|l| l.split("phase=\"").nth(1)?.split('"').next())
+        .collect();
+    assert_eq!(moves, ["il", "rl"], "{log}");
 }
 
 #[test]

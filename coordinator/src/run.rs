@@ -263,6 +263,14 @@ fn first_eval(cfg: &RunConfig, phase: Phase) -> u64 {
     }
 }
 
+/// Whether the learner reports a phase this coordinator has already evaluated as finished, with
+/// that phase's whole budget accepted: a restarted learner passing through it (it reloads finished
+/// phases in order), not one that needs the actors there. A learner that lost its checkpoint and
+/// trains the phase again reports less, and is followed.
+fn replays_a_finished_phase(done: &[(i32, u64)], p: &LearnerProgress) -> bool {
+    done.iter().any(|d| d.0 == p.phase) && p.accepted_samples >= p.budget_samples
+}
+
 /// Where the coordinator keeps the fine-tuning phase's best-evaluated policy:
 /// `<run dir>/rl/best_policy.bin` + `best.json`, as the in-process pipeline does (PPO can lose a
 /// good policy late; the learner's `rl/policy.bin` is the last one).
@@ -349,10 +357,15 @@ impl Driver<'_> {
                 }
             }
         }
-        if self.svc.current_phase() != p.phase() {
+        if self.svc.current_phase() != p.phase() && !replays_a_finished_phase(&self.done, p) {
             tracing::info!(phase = phase_name(p.phase()), "following the learner's phase");
             self.svc.set_phase(p.phase());
         }
+    }
+
+    /// Whether this coordinator already evaluated `phase` as finished.
+    fn is_done(&self, phase: Phase) -> bool {
+        self.done.iter().any(|d| d.0 == i32::from(phase))
     }
 
     /// Answers the learner's α request (Algorithm 1, lines 2 and 7–8).
@@ -506,8 +519,12 @@ impl Driver<'_> {
                 match self.next_phase(p.phase) {
                     Some(next) => {
                         // Reassign the actors, then let the learner start (repeated until it has:
-                        // the request is idempotent, and a restarted learner waits again).
-                        self.svc.set_phase(next);
+                        // the request is idempotent, and a restarted learner waits again). A
+                        // restarted learner passes through its finished phases on its way back to
+                        // the one it resumes; the actors wait there instead of following it.
+                        if !self.is_done(next) {
+                            self.svc.set_phase(next);
+                        }
                         let req = ControlRequest { start_phase: next.into(), ..ControlRequest::default() };
                         let _ = c.learner.control(c.cfg.unary(req)).await;
                     }
@@ -560,5 +577,23 @@ mod tests {
         }
         cfg.plan.eval_every_samples = 0;
         assert_eq!(first_eval(&cfg, Phase::Rl), u64::MAX, "no periodic evaluations");
+    }
+
+    /// A restarted learner passing through its finished phases does not take the actors back to
+    /// them; one that trains a finished phase again (its checkpoint lost) does.
+    #[test]
+    fn only_a_finished_phase_at_its_whole_budget_is_a_replay() {
+        let done = [(Phase::Teacher as i32, 100), (Phase::Il as i32, 50)];
+        let at = |phase: Phase, accepted| LearnerProgress {
+            phase: phase.into(),
+            accepted_samples: accepted,
+            budget_samples: if phase == Phase::Il { 50 } else { 100 },
+            ..LearnerProgress::default()
+        };
+        assert!(replays_a_finished_phase(&done, &at(Phase::Teacher, 100)));
+        assert!(replays_a_finished_phase(&done, &at(Phase::Il, 50)));
+        assert!(!replays_a_finished_phase(&done, &at(Phase::Teacher, 0)), "trained again");
+        assert!(!replays_a_finished_phase(&done, &at(Phase::Rl, 100)), "not finished here");
+        assert!(!replays_a_finished_phase(&[], &at(Phase::Teacher, 100)), "not evaluated yet");
     }
 }

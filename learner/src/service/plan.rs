@@ -382,11 +382,14 @@ fn drive(
         teacher = Some(read_teacher(p, device)?);
     }
     let mut student = None;
-    if plan.il.is_some() {
+    if let Some(il) = &plan.il {
         if !go(v1::Phase::Il, &mut first) {
             return Ok(None);
         }
-        enter(w, plan, v1::Phase::Il, 0);
+        // A finished phase (a restarted learner) reports its whole budget from the start, so the
+        // coordinator sees a replay and keeps the actors where they are.
+        let finished = dir.join("il/student.bin").is_file();
+        enter(w, plan, v1::Phase::Il, if finished { ServicePlan::il_budget(il) } else { 0 });
         let t = teacher.as_ref().expect("validated: imitation has a teacher");
         let (p, v) = il_phase(plan, svc, t, version, dir, device, w)?;
         student = Some(p);
