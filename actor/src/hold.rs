@@ -33,9 +33,13 @@ impl Hold {
     }
 
     /// The learner took a batch but says the next one needs a newer policy than `policy`: hold
-    /// for `initial` (a new version is one update away), without lengthening later holds.
+    /// until the next delivery, or `max` as a safety net, without lengthening later holds. The
+    /// new version is one update away, and the learner is sure to publish it: the slots before
+    /// that update are already filled. An update can take longer than `initial` (2.5 s in the
+    /// paper preset's fine-tuning), and a rollout started when a shorter hold ran out would be
+    /// refused as stale.
     pub fn superseded(&mut self, policy: &Arc<Policy>, now: Instant) {
-        self.active = Some((policy.clone(), now + self.initial));
+        self.active = Some((policy.clone(), now + self.max));
     }
 
     /// The learner took a batch: the next refusal holds for `initial` again.
@@ -99,14 +103,21 @@ mod tests {
     }
 
     #[test]
-    fn a_superseded_policy_holds_for_the_initial_time_without_lengthening_later_holds() {
-        let a = policy(1);
+    fn a_superseded_policy_holds_until_the_next_delivery_without_lengthening_later_holds() {
+        let (a, b) = (policy(1), policy(2));
         let t0 = Instant::now();
         let mut h = Hold::new(Duration::from_secs(1), Duration::from_secs(4));
         for _ in 0..3 {
             h.superseded(&a, t0);
-            assert_eq!(h.remaining(&a, t0), Some(Duration::from_secs(1)));
+            assert_eq!(
+                h.remaining(&a, t0 + Duration::from_secs(2)),
+                Some(Duration::from_secs(2)),
+                "past initial"
+            );
         }
+        assert_eq!(h.remaining(&b, t0 + Duration::from_secs(2)), None, "the next delivery ends it");
+        h.superseded(&a, t0);
+        assert_eq!(h.remaining(&a, t0 + Duration::from_secs(4)), None, "max is the safety net");
         h.refused(&a, t0);
         assert_eq!(h.remaining(&a, t0), Some(Duration::from_secs(1)), "refusals still start at initial");
     }

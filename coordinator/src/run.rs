@@ -479,7 +479,8 @@ impl Driver<'_> {
                     self.next_eval.last_mut().expect("pushed")
                 }
             };
-            if p.accepted_samples >= due.1 && !p.phase_done && p.alpha_request_version.is_none() {
+            let replay = replays_a_finished_phase(&self.done, &p);
+            if p.accepted_samples >= due.1 && !p.phase_done && p.alpha_request_version.is_none() && !replay {
                 let was = due.1;
                 while due.1 <= p.accepted_samples {
                     due.1 = due.1.saturating_add(every);

@@ -41,6 +41,11 @@ impl Ledger {
         self.iteration
     }
 
+    /// Columns the iteration being filled still takes.
+    pub fn room(&self) -> usize {
+        self.num_envs - self.filled
+    }
+
     pub fn done(&self) -> bool {
         self.iter_steps == 0
     }

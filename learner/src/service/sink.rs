@@ -5,6 +5,7 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use proto::{CriticInput, ObsMode, Phase, ValidatedBatch};
 use tokio::sync::{Mutex, mpsc, watch};
@@ -58,7 +59,14 @@ pub struct Pacing {
     /// phase's ledger's start; the version that iteration updates)
     position: watch::Receiver<(u64, u64)>,
     max_lag: u64,
+    /// The actors that sent a batch in the last [`SENDING_WITHIN`]: (actor id, columns of its
+    /// last batch, when it came). Their next batches are expected before the next one of the
+    /// actor being answered.
+    senders: Vec<(u64, usize, Instant)>,
 }
+
+/// An actor that sent a batch this recently counts as one that will send another.
+const SENDING_WITHIN: Duration = Duration::from_secs(10);
 
 /// The trainer's side of [`Pacing`], held by the [`GrpcSource`](super::source::GrpcSource).
 /// Dropping it (the trainer is gone) releases any batch the sink holds back.
@@ -68,7 +76,7 @@ pub struct TrainerPosition(watch::Sender<(u64, u64)>);
 /// A pacing of PPO batches at `max_lag` versions, and the position the trainer reports to it.
 pub fn pacing(max_lag: u64) -> (Pacing, TrainerPosition) {
     let (tx, rx) = watch::channel((0, 0));
-    (Pacing { position: rx, max_lag }, TrainerPosition(tx))
+    (Pacing { position: rx, max_lag, senders: Vec::new() }, TrainerPosition(tx))
 }
 
 impl TrainerPosition {
@@ -95,6 +103,22 @@ impl Pacing {
     /// The oldest policy version a batch filling iteration `index` may have.
     fn oldest_useful(&self, index: u64) -> u64 {
         (self.trained_under(index) - self.max_lag as i64).max(0) as u64
+    }
+
+    /// The oldest policy version that `actor`'s next batch may have, answered when its batch of
+    /// `envs` columns has just been claimed. The other actors that are sending are counted ahead
+    /// of it: with two actors whose batches each fill half an iteration, the first of a pair would
+    /// otherwise be told that its policy still fits, roll out a batch, and find the iteration
+    /// filled by the second actor's batch (in the paper preset's fine-tuning, one stale batch for
+    /// every update). Counting them moves the answer one iteration on at most: the version
+    /// that iteration needs is then published once the update in progress ends, whoever sends,
+    /// so an actor told to wait for it never waits on a batch another actor fails to send.
+    fn next_useful(&mut self, actor: u64, envs: usize, ledger: &Ledger, now: Instant) -> u64 {
+        self.senders.retain(|s| s.0 != actor && now.duration_since(s.2) < SENDING_WITHIN);
+        let ahead: usize = self.senders.iter().map(|s| s.1).sum();
+        self.senders.push((actor, envs, now));
+        let index = ledger.iteration() + u64::from(ahead >= ledger.room());
+        self.oldest_useful(index)
     }
 
     /// Waits until a batch of the trainer's newest policy would fit iteration `index`; false when
@@ -249,8 +273,10 @@ impl BatchSink for LearnerSink {
             Piece::Rollout(to_rollout(&batch, cut))
         };
         slot.send(piece);
-        let next_useful_version = match &active.admission {
-            Admission::Paced(p) => p.oldest_useful(active.ledger.iteration()),
+        let next_useful_version = match &mut active.admission {
+            Admission::Paced(p) => {
+                p.next_useful(batch.tag.actor_id, batch.envs, &active.ledger, Instant::now())
+            }
             Admission::ExactVersion => 0,
         };
         Ok(Accepted { samples: (envs * steps) as u64, next_useful_version })
@@ -373,5 +399,47 @@ mod tests {
         drop(position);
         assert!(matches!(poll(held.as_mut()), Poll::Ready(Err(SinkRejection::Unavailable(_)))));
         assert_eq!(std::iter::from_fn(|| rx.try_recv().ok()).count(), 6, "only accepted batches queued");
+    }
+
+    /// Two actors whose batches each fill half an iteration: each answer counts the other
+    /// actor's next batch ahead of the answered one's, so the first of a pair waits for the
+    /// policy the iteration after needs (it used to be told v5 still fits, and its next batch
+    /// found iteration 1 filled and was stale).
+    #[test]
+    fn the_other_actors_next_batches_are_counted_ahead() {
+        let batch = |actor, seed| {
+            let mut b = proto::fixtures::teacher_batch(4, 2, seed);
+            (b.tag.actor_id, b.tag.policy_version) = (actor, 5);
+            b.validate(&proto::BatchLimits::default()).unwrap()
+        };
+        let (sink, _rx, _position) = sink_taking(&batch(1, 1), 8, 4);
+        let mut cx = Context::from_waker(Waker::noop());
+        let mut answer = |b| match pin!(sink.accept(b)).poll(&mut cx) {
+            Poll::Ready(r) => r.map(|a| a.next_useful_version),
+            Poll::Pending => panic!("the queue has room and the batch is fresh"),
+        };
+        // (actor, the next batch's oldest useful version): iteration k is trained under v(5 + k).
+        let answers: Vec<_> =
+            [1, 2, 1, 2].into_iter().zip(2..).map(|(a, seed)| (a, answer(batch(a, seed)))).collect();
+        assert_eq!(answers, [(1, Ok(4)), (2, Ok(5)), (1, Ok(6)), (2, Ok(6))]);
+    }
+
+    /// An actor that has sent nothing for [`SENDING_WITHIN`] (it died, or was reassigned) is no
+    /// longer counted ahead of the others.
+    #[test]
+    fn a_silent_actor_stops_counting_ahead() {
+        let (mut p, position) = pacing(1);
+        position.receiving(0, 5);
+        let mut ledger = Ledger::new(64, 0, 4, 4);
+        let t0 = Instant::now();
+        ledger.claim(2);
+        assert_eq!(p.next_useful(2, 2, &ledger, t0), 4);
+        ledger.claim(2);
+        ledger.claim(2);
+        assert_eq!(p.next_useful(1, 2, &ledger, t0 + Duration::from_secs(1)), 6, "actor 2 fills iteration 1");
+        ledger.claim(2);
+        ledger.claim(2);
+        let later = t0 + SENDING_WITHIN + Duration::from_secs(1);
+        assert_eq!(p.next_useful(1, 2, &ledger, later), 6, "actor 2 is silent: iteration 2 has room");
     }
 }
