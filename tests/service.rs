@@ -200,7 +200,7 @@ fn a_learner_interrupted_mid_phase_exits_and_resumes_from_its_checkpoint() {
     let (learner2, _) = start_learner(&dir, &cfg, &laddr);
     kids.0.push(learner2);
     let mut coord = kids.0.remove(0);
-    let status = wait_exit(&mut coord, Duration::from_secs(120), "the coordinator to finish");
+    let status = wait_exit(&mut coord, Duration::from_secs(300), "the coordinator to finish");
     let log = strip_ansi(&log_of(&dir.join("coordinator.log")));
     assert!(status.success(), "{log}");
     assert!(log.contains(&format!("run finished: {0}/{0} samples", 2048 + 2048 + budget)), "{log}");

@@ -17,8 +17,9 @@ pub struct Hold {
     initial: Duration,
     max: Duration,
     next: Duration,
-    /// The refused snapshot's policy (each delivery decodes a new `Arc`) and the deadline.
-    active: Option<(Arc<Policy>, Instant)>,
+    /// The refused snapshot's policy (each delivery decodes a new `Arc`), the deadline, and the
+    /// oldest version that ends the hold (0: any new delivery).
+    active: Option<(Arc<Policy>, Instant, u64)>,
 }
 
 impl Hold {
@@ -28,18 +29,18 @@ impl Hold {
 
     /// The learner refused a batch rolled out with `policy`: hold from `now`.
     pub fn refused(&mut self, policy: &Arc<Policy>, now: Instant) {
-        self.active = Some((policy.clone(), now + self.next));
+        self.active = Some((policy.clone(), now + self.next, 0));
         self.next = (self.next * 2).min(self.max);
     }
 
-    /// The learner took a batch but says the next one needs a newer policy than `policy`: hold
-    /// until the next delivery, or `max` as a safety net, without lengthening later holds. The
-    /// new version is one update away, and the learner is sure to publish it: the slots before
-    /// that update are already filled. An update can take longer than `initial` (2.5 s in the
+    /// The learner took a batch but says the next one needs policy version `needed` or newer:
+    /// hold until a delivery of that version, or `max` as a safety net, without lengthening
+    /// later holds. The learner publishes it once the iterations already filled are trained
+    /// (see the sink's pacing); that can take longer than `initial` (an update is 2.5 s in the
     /// paper preset's fine-tuning), and a rollout started when a shorter hold ran out would be
     /// refused as stale.
-    pub fn superseded(&mut self, policy: &Arc<Policy>, now: Instant) {
-        self.active = Some((policy.clone(), now + self.max));
+    pub fn superseded(&mut self, policy: &Arc<Policy>, needed: u64, now: Instant) {
+        self.active = Some((policy.clone(), now + self.max, needed));
     }
 
     /// The learner took a batch: the next refusal holds for `initial` again.
@@ -48,11 +49,12 @@ impl Hold {
         self.active = None;
     }
 
-    /// How much longer to wait before rolling out with `current`, or `None` to roll out now
-    /// (`current` is a newer delivery than the refused one, or the deadline passed).
-    pub fn remaining(&mut self, current: &Arc<Policy>, now: Instant) -> Option<Duration> {
-        let (refused, until) = self.active.as_ref()?;
-        if !Arc::ptr_eq(refused, current) || now >= *until {
+    /// How much longer to wait before rolling out with `current` (of `version`), or `None` to
+    /// roll out now (`current` is a newer delivery than the refused one, of at least the version
+    /// a superseded hold waits for, or the deadline passed).
+    pub fn remaining(&mut self, current: &Arc<Policy>, version: u64, now: Instant) -> Option<Duration> {
+        let (refused, until, needed) = self.active.as_ref()?;
+        if (!Arc::ptr_eq(refused, current) && version >= *needed) || now >= *until {
             self.active = None;
             return None;
         }
@@ -75,14 +77,14 @@ mod tests {
         let (a, b) = (policy(1), policy(2));
         let t0 = Instant::now();
         let mut h = Hold::new(Duration::from_secs(1), Duration::from_secs(4));
-        assert_eq!(h.remaining(&a, t0), None, "nothing refused yet");
+        assert_eq!(h.remaining(&a, 1, t0), None, "nothing refused yet");
         h.refused(&a, t0);
-        assert_eq!(h.remaining(&a, t0 + Duration::from_millis(300)), Some(Duration::from_millis(700)));
+        assert_eq!(h.remaining(&a, 1, t0 + Duration::from_millis(300)), Some(Duration::from_millis(700)));
         // A new delivery (even of the same version: another Arc) ends the hold at once.
-        assert_eq!(h.remaining(&b, t0 + Duration::from_millis(300)), None);
-        assert_eq!(h.remaining(&a, t0 + Duration::from_millis(300)), None, "the hold is over");
+        assert_eq!(h.remaining(&b, 2, t0 + Duration::from_millis(300)), None);
+        assert_eq!(h.remaining(&a, 1, t0 + Duration::from_millis(300)), None, "the hold is over");
         h.refused(&a, t0);
-        assert_eq!(h.remaining(&a, t0 + Duration::from_secs(2)), None, "the deadline passed");
+        assert_eq!(h.remaining(&a, 1, t0 + Duration::from_secs(2)), None, "the deadline passed");
     }
 
     #[test]
@@ -93,32 +95,30 @@ mod tests {
         let mut holds = Vec::new();
         for _ in 0..4 {
             h.refused(&a, t0);
-            holds.push(h.remaining(&a, t0).unwrap().as_secs());
+            holds.push(h.remaining(&a, 1, t0).unwrap().as_secs());
         }
         assert_eq!(holds, [1, 2, 4, 4]);
         h.accepted();
-        assert_eq!(h.remaining(&a, t0), None);
+        assert_eq!(h.remaining(&a, 1, t0), None);
         h.refused(&a, t0);
-        assert_eq!(h.remaining(&a, t0), Some(Duration::from_secs(1)));
+        assert_eq!(h.remaining(&a, 1, t0), Some(Duration::from_secs(1)));
     }
 
     #[test]
-    fn a_superseded_policy_holds_until_the_next_delivery_without_lengthening_later_holds() {
-        let (a, b) = (policy(1), policy(2));
+    fn a_superseded_policy_holds_until_the_version_needed_without_lengthening_later_holds() {
+        let (a, b, c) = (policy(1), policy(2), policy(3));
         let t0 = Instant::now();
+        let t2 = t0 + Duration::from_secs(2);
         let mut h = Hold::new(Duration::from_secs(1), Duration::from_secs(4));
         for _ in 0..3 {
-            h.superseded(&a, t0);
-            assert_eq!(
-                h.remaining(&a, t0 + Duration::from_secs(2)),
-                Some(Duration::from_secs(2)),
-                "past initial"
-            );
+            h.superseded(&a, 3, t0);
+            assert_eq!(h.remaining(&a, 1, t2), Some(Duration::from_secs(2)), "past initial");
         }
-        assert_eq!(h.remaining(&b, t0 + Duration::from_secs(2)), None, "the next delivery ends it");
-        h.superseded(&a, t0);
-        assert_eq!(h.remaining(&a, t0 + Duration::from_secs(4)), None, "max is the safety net");
+        assert_eq!(h.remaining(&b, 2, t2), Some(Duration::from_secs(2)), "a delivery older than needed");
+        assert_eq!(h.remaining(&c, 3, t2), None, "the version needed ends it");
+        h.superseded(&a, 3, t0);
+        assert_eq!(h.remaining(&a, 1, t0 + Duration::from_secs(4)), None, "max is the safety net");
         h.refused(&a, t0);
-        assert_eq!(h.remaining(&a, t0), Some(Duration::from_secs(1)), "refusals still start at initial");
+        assert_eq!(h.remaining(&a, 1, t0), Some(Duration::from_secs(1)), "refusals still start at initial");
     }
 }

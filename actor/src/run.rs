@@ -258,6 +258,8 @@ async fn serve_assignment(
                 if let Some(a) = next {
                     tracing::info!(phase = a.phase, assignment = a.assignment_id, "reassigned");
                     worker = Some(Worker::new(reg.actor_id, &a)?);
+                    // A hold was about the last assignment's policy.
+                    hold.accepted();
                 }
                 continue;
             }
@@ -271,7 +273,7 @@ async fn serve_assignment(
             let _ = tokio::time::timeout(Duration::from_millis(200), prx.changed()).await;
             continue;
         };
-        if let Some(left) = hold.remaining(&snap.policy, Instant::now()) {
+        if let Some(left) = hold.remaining(&snap.policy, snap.version, Instant::now()) {
             let _ = tokio::time::timeout(left.min(Duration::from_millis(200)), prx.changed()).await;
             continue;
         }
@@ -298,7 +300,7 @@ async fn serve_assignment(
                 hold.accepted();
                 if next_useful_version > used_version {
                     // The learner's next slot needs the policy after this one: wait for it.
-                    hold.superseded(&policy, Instant::now());
+                    hold.superseded(&policy, next_useful_version, Instant::now());
                 }
             }
             Answer::Other => {}

@@ -58,7 +58,6 @@ impl CoordinatorService {
     }
 
     /// The phase actors roll out from now on: every actor is reassigned on its next heartbeat.
-    /// Moves the actors to `phase` (each takes its new assignment with its next heartbeat).
     pub fn set_phase(&self, phase: Phase) {
         if self.phase.swap(phase.into(), Ordering::AcqRel) != i32::from(phase) {
             tracing::info!(phase = crate::eval::phase_name(phase), "actors reassigned");

@@ -110,15 +110,17 @@ impl Pacing {
     /// of it: with two actors whose batches each fill half an iteration, the first of a pair would
     /// otherwise be told that its policy still fits, roll out a batch, and find the iteration
     /// filled by the second actor's batch (in the paper preset's fine-tuning, one stale batch for
-    /// every update). Counting them moves the answer one iteration on at most: the version
-    /// that iteration needs is then published once the update in progress ends, whoever sends,
-    /// so an actor told to wait for it never waits on a batch another actor fails to send.
+    /// every update). Counting them moves the answer one iteration on at most, and only with a
+    /// lag limit of at least 1: the version that iteration needs is then published once the
+    /// iterations already filled are trained, whoever sends, so an actor told to wait for it
+    /// never waits on a batch another actor fails to send. (At lag 0 that version would need
+    /// the iteration being filled, which may wait on the answered actor's own next batch.)
     fn next_useful(&mut self, actor: u64, envs: usize, ledger: &Ledger, now: Instant) -> u64 {
         self.senders.retain(|s| s.0 != actor && now.duration_since(s.2) < SENDING_WITHIN);
         let ahead: usize = self.senders.iter().map(|s| s.1).sum();
         self.senders.push((actor, envs, now));
-        let index = ledger.iteration() + u64::from(ahead >= ledger.room());
-        self.oldest_useful(index)
+        let bump = self.max_lag > 0 && ahead >= ledger.room();
+        self.oldest_useful(ledger.iteration() + u64::from(bump))
     }
 
     /// Waits until a batch of the trainer's newest policy would fit iteration `index`; false when
@@ -441,5 +443,20 @@ mod tests {
         ledger.claim(2);
         let later = t0 + SENDING_WITHIN + Duration::from_secs(1);
         assert_eq!(p.next_useful(1, 2, &ledger, later), 6, "actor 2 is silent: iteration 2 has room");
+    }
+
+    /// At lag 0 the others are not counted ahead: the version of the iteration after the one
+    /// being filled would wait on that iteration, and so perhaps on the answered actor's batch.
+    #[test]
+    fn at_lag_zero_no_batch_is_counted_ahead() {
+        let (mut p, position) = pacing(0);
+        position.receiving(0, 5);
+        let mut ledger = Ledger::new(64, 0, 4, 4);
+        let t0 = Instant::now();
+        ledger.claim(2);
+        assert_eq!(p.next_useful(2, 2, &ledger, t0), 5);
+        ledger.claim(2);
+        ledger.claim(2);
+        assert_eq!(p.next_useful(1, 2, &ledger, t0), 6, "iteration 1, under v6, still has room");
     }
 }
