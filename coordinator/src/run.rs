@@ -250,8 +250,8 @@ struct Driver<'a> {
     best: Option<BestSoFar>,
 }
 
-/// The accepted-sample count of a phase's first periodic evaluation. Vanilla fine-tuning and
-/// PIRLNav evaluate their starting policy at once, as the first candidate of the phase's
+/// The accepted-sample count of a phase's first periodic evaluation. Vanilla fine-tuning,
+/// PIRLNav and RL from scratch evaluate their starting policy at once, as the first candidate of the phase's
 /// selection (as the in-process pipeline does: a fine-tuning that only loses keeps what it was
 /// given); Ours' starting policy is already evaluated, as r_init, when the learner asks for it.
 fn first_eval(cfg: &RunConfig, phase: Phase) -> u64 {
@@ -268,7 +268,12 @@ fn first_eval(cfg: &RunConfig, phase: Phase) -> u64 {
 /// phases in order), not one that needs the actors there. A learner that lost its checkpoint and
 /// trains the phase again reports less, and is followed.
 fn replays_a_finished_phase(done: &[(i32, u64)], p: &LearnerProgress) -> bool {
-    done.iter().any(|d| d.0 == p.phase) && p.accepted_samples >= p.budget_samples
+    is_done(done, p.phase) && p.accepted_samples >= p.budget_samples
+}
+
+/// Whether `done` (finished phases and their accepted samples) holds `phase`.
+fn is_done(done: &[(i32, u64)], phase: i32) -> bool {
+    done.iter().any(|d| d.0 == phase)
 }
 
 /// Where the coordinator keeps the fine-tuning phase's best-evaluated policy:
@@ -352,7 +357,7 @@ impl Driver<'_> {
         }
         if let Some(i) = p.phases.iter().position(|q| q.phase == p.phase) {
             for q in &p.phases[..i] {
-                if !self.done.iter().any(|d| d.0 == q.phase) {
+                if !is_done(&self.done, q.phase) {
                     self.done.push((q.phase, q.accepted_samples));
                 }
             }
@@ -361,11 +366,6 @@ impl Driver<'_> {
             tracing::info!(phase = phase_name(p.phase()), "following the learner's phase");
             self.svc.set_phase(p.phase());
         }
-    }
-
-    /// Whether this coordinator already evaluated `phase` as finished.
-    fn is_done(&self, phase: Phase) -> bool {
-        self.done.iter().any(|d| d.0 == i32::from(phase))
     }
 
     /// Answers the learner's α request (Algorithm 1, lines 2 and 7–8).
@@ -501,7 +501,7 @@ impl Driver<'_> {
             }
             let mut finished = false;
             if p.phase_done {
-                if !self.done.iter().any(|d| d.0 == p.phase) {
+                if !is_done(&self.done, p.phase) {
                     match self.eval_now(c, (p.phase(), p.accepted_samples)).await {
                         Err(CoordinatorError::LearnerUnreachable(e)) => {
                             tracing::warn!(error = %e, "final evaluation of the phase failed; trying again");
@@ -523,7 +523,7 @@ impl Driver<'_> {
                         // the request is idempotent, and a restarted learner waits again). A
                         // restarted learner passes through its finished phases on its way back to
                         // the one it resumes; the actors wait there instead of following it.
-                        if !self.is_done(next) {
+                        if !is_done(&self.done, next.into()) {
                             self.svc.set_phase(next);
                         }
                         let req = ControlRequest { start_phase: next.into(), ..ControlRequest::default() };

@@ -426,15 +426,21 @@ mod tests {
         assert_eq!(answers, [(1, Ok(4)), (2, Ok(5)), (1, Ok(6)), (2, Ok(6))]);
     }
 
+    /// A pacing at `max_lag` whose trainer receives iteration 0 under v5, and a ledger of
+    /// 4-column iterations whose first is half claimed (by actor 2, about to be answered).
+    fn half_filled_by_actor_2(max_lag: u64) -> (Pacing, TrainerPosition, Ledger, Instant) {
+        let (p, position) = pacing(max_lag);
+        position.receiving(0, 5);
+        let mut ledger = Ledger::new(64, 0, 4, 4);
+        ledger.claim(2);
+        (p, position, ledger, Instant::now())
+    }
+
     /// An actor that has sent nothing for [`SENDING_WITHIN`] (it died, or was reassigned) is no
     /// longer counted ahead of the others.
     #[test]
     fn a_silent_actor_stops_counting_ahead() {
-        let (mut p, position) = pacing(1);
-        position.receiving(0, 5);
-        let mut ledger = Ledger::new(64, 0, 4, 4);
-        let t0 = Instant::now();
-        ledger.claim(2);
+        let (mut p, _position, mut ledger, t0) = half_filled_by_actor_2(1);
         assert_eq!(p.next_useful(2, 2, &ledger, t0), 4);
         ledger.claim(2);
         ledger.claim(2);
@@ -449,11 +455,7 @@ mod tests {
     /// being filled would wait on that iteration, and so perhaps on the answered actor's batch.
     #[test]
     fn at_lag_zero_no_batch_is_counted_ahead() {
-        let (mut p, position) = pacing(0);
-        position.receiving(0, 5);
-        let mut ledger = Ledger::new(64, 0, 4, 4);
-        let t0 = Instant::now();
-        ledger.claim(2);
+        let (mut p, _position, mut ledger, t0) = half_filled_by_actor_2(0);
         assert_eq!(p.next_useful(2, 2, &ledger, t0), 5);
         ledger.claim(2);
         ledger.claim(2);
