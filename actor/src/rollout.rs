@@ -19,6 +19,7 @@ use std::sync::Arc;
 use learner::imitation::{Expert, Mixer, RollIn};
 use learner::{ActorInput, Observer, RolloutBatch, RolloutSource, StudentObs, VecEnvSource};
 use policy::Policy;
+use policy::burn::tensor::Device;
 use proto::v1::Assignment;
 use proto::{BatchData, BatchTag, CriticInput, EpisodeSummary, ObsMode, Phase};
 use sim::{EnvConfig, EpisodeStats, Rng, TEACHER_OBS_DIM, Track, VecEnv};
@@ -175,7 +176,8 @@ pub struct Worker {
 }
 
 impl Worker {
-    pub fn new(actor_id: u64, a: &Assignment) -> Result<Self, ActorError> {
+    /// `device` runs a pixel student's encoder.
+    pub fn new(actor_id: u64, a: &Assignment, device: &Device) -> Result<Self, ActorError> {
         let bad = |key, reason: String| ActorError::Assignment { key, reason };
         let phase = Phase::from_wire("phase", a.phase).map_err(|e| bad("phase", e.to_string()))?;
         let obs = ObsMode::from_wire("obs_mode", a.obs_mode).map_err(|e| bad("obs_mode", e.to_string()))?;
@@ -189,9 +191,8 @@ impl Worker {
                 if a.encoder.is_empty() {
                     return Err(bad("encoder", "embedding frames need the encoder artifact".into()));
                 }
-                let device = policy::burn::tensor::Device::flex();
                 Some(
-                    StudentObs::pixels_from_artifact(&a.encoder, &device)
+                    StudentObs::pixels_from_artifact(&a.encoder, device)
                         .map_err(|e| bad("encoder", e.to_string()))?,
                 )
             }

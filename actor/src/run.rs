@@ -36,6 +36,8 @@ pub struct ActorOptions {
     pub name: String,
     pub threads: u32,
     pub client: ClientConfig,
+    /// Where the policies and a pixel student's encoder run (the binary picks the backend).
+    pub device: Device,
 }
 
 /// What an actor did before it was told to stop.
@@ -176,12 +178,15 @@ fn decode(snap: &proto::v1::PolicySnapshot, device: &Device) -> Result<Snapshot,
 }
 
 /// Follows `WatchPolicy`, reconnecting with backoff; publishes each decoded policy.
-fn spawn_policy_watch(learner: AuthChannel, tx: watch::Sender<Option<Snapshot>>) -> JoinHandle<()> {
+fn spawn_policy_watch(
+    learner: AuthChannel,
+    tx: watch::Sender<Option<Snapshot>>,
+    device: Device,
+) -> JoinHandle<()> {
     tokio::spawn(async move {
         let mut client = PolicyServiceClient::new(learner).max_decoding_message_size(64 << 20);
         let mut backoff =
             Backoff::new(Duration::from_millis(50), Duration::from_secs(2), u64::from(std::process::id()));
-        let device = Device::flex();
         loop {
             // No `known_version` on a (re)connect: a restarted learner may be back at an older
             // version, and that one is the policy to act with.
@@ -241,11 +246,11 @@ async fn serve_assignment(
     let learner =
         transport::client::connect_lazy(&uri(&reg.learner_addr), &opts.client, opts.token.as_ref())?;
     let (ptx, mut prx) = watch::channel(None);
-    let pw = spawn_policy_watch(learner.clone(), ptx);
+    let pw = spawn_policy_watch(learner.clone(), ptx, opts.device.clone());
     let _guard = AbortOnDrop(vec![hb, pw]);
     let sender = TransitionServiceClient::new(learner).max_encoding_message_size(64 << 20);
 
-    let mut worker = Some(Worker::new(reg.actor_id, &assignment)?);
+    let mut worker = Some(Worker::new(reg.actor_id, &assignment, &opts.device)?);
     let mut backoff = Backoff::new(Duration::from_millis(50), Duration::from_secs(2), reg.actor_id);
     let mut hold = Hold::new(Duration::from_secs(1), Duration::from_secs(8));
     loop {
@@ -257,7 +262,7 @@ async fn serve_assignment(
                 let next = shared.reassigned.lock().unwrap_or_else(|p| p.into_inner()).take();
                 if let Some(a) = next {
                     tracing::info!(phase = a.phase, assignment = a.assignment_id, "reassigned");
-                    worker = Some(Worker::new(reg.actor_id, &a)?);
+                    worker = Some(Worker::new(reg.actor_id, &a, &opts.device)?);
                     // A hold was about the last assignment's policy.
                     hold.accepted();
                 }

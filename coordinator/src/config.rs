@@ -251,4 +251,33 @@ mod tests {
         let e = RunConfig::from_toml("[teacher.env.reward]\ngate_offset = -1.0\n").unwrap_err();
         assert!(e.to_string().contains("`teacher.env.reward.gate_offset`"), "{e}");
     }
+
+    /// A pixel plan's student is checked against the encoder's embedding width, which the check
+    /// reads from the artifact's header.
+    #[test]
+    fn a_pixel_plan_checks_its_student_against_the_encoder() {
+        let dir = std::env::temp_dir().join(format!("bootfly-pixel-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let enc_cfg = policy::EncoderConfig { embed: 24, ..policy::EncoderConfig::compact(24, 16) };
+        let device = policy::burn::tensor::Device::flex();
+        let enc = policy::FrozenEncoder::random(&enc_cfg, 1, &device).unwrap();
+        let path = dir.join("encoder.bin");
+        std::fs::write(&path, enc.to_bytes().unwrap()).unwrap();
+
+        let mut cfg = RunConfig::from_toml(include_str!("../../configs/quick-3phase.toml")).unwrap();
+        cfg.plan.encoder = Some(path.clone());
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains("student") && e.contains("frame is 768"), "corner student, 32 × 24 frames: {e}");
+        let mut student = policy::ActorConfig::student_corners(32);
+        if let policy::NetConfig::Tcn { tcn, .. } = &mut student.net {
+            tcn.streams = vec![24];
+        }
+        cfg.student = student;
+        cfg.validate().unwrap();
+
+        cfg.plan.encoder = Some(dir.join("missing.bin"));
+        let e = cfg.validate().unwrap_err().to_string();
+        assert!(e.contains("plan.encoder") && e.contains("missing.bin"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -38,7 +38,7 @@ pub struct Evaluated {
     pub selection: Option<sim::EvalReport>,
 }
 
-/// Evaluates the policy the learner serves now for `phase` (off the async runtime).
+/// Evaluates the policy the learner serves now for `phase` (off the async runtime, on `device`).
 ///
 /// A learner that reports a phase begun can still serve the previous phase's policy for a moment
 /// (it publishes the new one once the phase is set up); that is
@@ -49,6 +49,7 @@ pub async fn evaluate(
     policy: &mut PolicyServiceClient<AuthChannel>,
     client: &ClientConfig,
     (phase, at_samples): (Phase, u64),
+    device: &Device,
 ) -> Result<Evaluated, CoordinatorError> {
     let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: None })).await;
     let snap = snap.map_err(|s| CoordinatorError::from_learner(&s))?.into_inner();
@@ -66,14 +67,15 @@ pub async fn evaluate(
     let student = snap.obs_mode() != ObsMode::State;
     let flights = cfg.plan.eval_flights;
     let weights = snap.weights;
+    let device = device.clone();
     let evaluated = tokio::task::spawn_blocking(move || -> Result<_, CoordinatorError> {
-        let policy = Policy::from_bytes(&weights, &Device::flex()).map_err(learner::LearnerError::from)?;
+        let policy = Policy::from_bytes(&weights, &device).map_err(learner::LearnerError::from)?;
         let mut env = cfg.teacher.env.clone();
         let (input, protocol) = if student {
             env.student_obs = true;
             env.history = snap.history_len as usize;
             let protocol = if cfg.plan.rl.is_some() { &cfg.rl.eval } else { &cfg.il.eval };
-            (ActorInput::Student(cfg.service_plan().student_obs()?), *protocol)
+            (ActorInput::Student(cfg.service_plan().student_obs(&device)?), *protocol)
         } else {
             env.student_obs = false;
             (ActorInput::Teacher, cfg.teacher.eval)

@@ -28,6 +28,7 @@ mod mcap_log;
 mod registry;
 pub mod run;
 mod scene;
+mod schedule;
 mod service;
 
 pub use config::{PlanConfig, RunConfig, ServiceSection, first_phase};

@@ -14,7 +14,8 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use learner::best::BestSoFar;
-use learner::finetune::{AdaptiveState, RlMethod};
+use learner::finetune::AdaptiveState;
+use policy::burn::tensor::Device;
 use proto::v1::learner_service_client::LearnerServiceClient;
 use proto::v1::policy_service_client::PolicyServiceClient;
 use proto::v1::transition_service_client::TransitionServiceClient;
@@ -31,6 +32,7 @@ use crate::config::RunConfig;
 use crate::error::CoordinatorError;
 use crate::eval::{Evaluated, eval_json, evaluate, phase_name};
 use crate::mcap_log::{CONFIG_SCHEMA, EVAL_SCHEMA, RunLog, SCALAR_SCHEMA, STATUS_SCHEMA, now_ns};
+use crate::schedule::EvalSchedule;
 use sim::RenderConfig;
 
 use crate::camera_log::{ANNOTATIONS_SCHEMA, CameraLog, IMAGE_SCHEMA};
@@ -46,6 +48,8 @@ pub struct CoordinatorOptions {
     /// `run.mcap` goes here.
     pub run_dir: PathBuf,
     pub client: ClientConfig,
+    /// Where evaluations run the policy (the binary picks the backend).
+    pub device: Device,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -181,6 +185,7 @@ pub async fn run(
     };
     let mut d = Driver {
         cfg: &cfg,
+        device: &opts.device,
         svc: &svc,
         log: &mut log,
         run_id: &run_id,
@@ -190,7 +195,7 @@ pub async fn run(
         done,
         evals,
         cursor: 0,
-        next_eval: Vec::new(),
+        schedule: EvalSchedule::new(&cfg),
         r_init: None,
         answered: None,
         unsent: None,
@@ -224,6 +229,7 @@ pub async fn run(
 /// The run loop's state.
 struct Driver<'a> {
     cfg: &'a RunConfig,
+    device: &'a Device,
     svc: &'a CoordinatorService,
     log: &'a mut RunLog,
     run_id: &'a str,
@@ -236,8 +242,8 @@ struct Driver<'a> {
     evals: Vec<Evaluation>,
     /// The learner's metrics stream position.
     cursor: u64,
-    /// Per phase: the next periodic evaluation.
-    next_eval: Vec<(i32, u64)>,
+    /// The periodic evaluations still to come.
+    schedule: EvalSchedule,
     /// r_init of Algorithm 1 and the last α request answered, as (version, request id).
     r_init: Option<f64>,
     answered: Option<(u64, u64)>,
@@ -248,19 +254,6 @@ struct Driver<'a> {
     gates_logged: bool,
     /// The fine-tuning phase's best evaluation; its policy is under [`best_rl_dir`].
     best: Option<BestSoFar>,
-}
-
-/// The accepted-sample count of a phase's first periodic evaluation. Vanilla fine-tuning,
-/// PIRLNav and RL from scratch evaluate their starting policy at once, as the first candidate of the phase's
-/// selection (as the in-process pipeline does: a fine-tuning that only loses keeps what it was
-/// given); Ours' starting policy is already evaluated, as r_init, when the learner asks for it.
-fn first_eval(cfg: &RunConfig, phase: Phase) -> u64 {
-    let every = cfg.plan.eval_every_samples;
-    match (every, phase, cfg.plan.rl) {
-        (0, ..) => u64::MAX,
-        (_, Phase::Rl, Some(m)) if m != RlMethod::Ours => 0,
-        _ => every,
-    }
 }
 
 /// Whether the learner reports a phase this coordinator has already evaluated as finished, with
@@ -287,7 +280,7 @@ impl Driver<'_> {
     async fn eval_now(&mut self, c: &mut Clients, at: (Phase, u64)) -> Result<Evaluation, CoordinatorError> {
         let t0 = now_ns();
         let Evaluated { evaluation: e, flights, weights, selection } =
-            evaluate(self.cfg, &mut c.policy, &c.cfg, at).await?;
+            evaluate(self.cfg, &mut c.policy, &c.cfg, at, self.device).await?;
         self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
         if e.phase() == Phase::Rl {
             // Ranked on `rl.select` where it runs (as the in-process pipeline does), and written
@@ -425,7 +418,6 @@ impl Driver<'_> {
     ) -> Result<Vec<Evaluation>, CoordinatorError> {
         tokio::pin!(shutdown);
         let poll = Duration::from_millis(self.cfg.service.poll_ms.max(10));
-        let every = self.cfg.plan.eval_every_samples;
         loop {
             tokio::select! {
                 () = tokio::time::sleep(poll) => {}
@@ -472,28 +464,20 @@ impl Driver<'_> {
                 }
                 tracing::warn!(error = %e, "alpha not answered yet; trying again");
             }
-            let due = match self.next_eval.iter_mut().find(|n| n.0 == p.phase) {
-                Some(n) => n,
-                None => {
-                    self.next_eval.push((p.phase, first_eval(self.cfg, p.phase())));
-                    self.next_eval.last_mut().expect("pushed")
-                }
-            };
             let replay = replays_a_finished_phase(&self.done, &p);
-            if p.accepted_samples >= due.1 && !p.phase_done && p.alpha_request_version.is_none() && !replay {
-                let was = due.1;
-                while due.1 <= p.accepted_samples {
-                    due.1 = due.1.saturating_add(every);
-                }
+            let due = if p.phase_done || p.alpha_request_version.is_some() || replay {
+                None
+            } else {
+                self.schedule.take(p.phase(), p.accepted_samples)
+            };
+            if let Some(due) = due {
                 match self.eval_now(c, (p.phase(), p.accepted_samples)).await {
                     Ok(_) => {}
                     // Not yet possible (the learner restarting, or still serving the previous
                     // phase's policy): due again at the next poll.
                     Err(CoordinatorError::LearnerUnreachable(e)) => {
                         tracing::debug!(error = %e, "periodic evaluation deferred");
-                        if let Some(n) = self.next_eval.iter_mut().find(|n| n.0 == p.phase) {
-                            n.1 = was;
-                        }
+                        self.schedule.defer(due);
                     }
                     // An evaluation can race a phase switch inside the learner; it is only a curve.
                     Err(e) => tracing::warn!(error = %e, "periodic evaluation skipped"),
@@ -560,25 +544,6 @@ impl Driver<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Vanilla fine-tuning and PIRLNav evaluate their starting policy as soon as the RL phase
-    /// begins (their selection's first candidate); Ours does through r_init, and every other
-    /// phase waits for its first period.
-    #[test]
-    fn only_a_fine_tuning_without_r_init_evaluates_its_start_at_once() {
-        let mut cfg = RunConfig::default();
-        cfg.plan.eval_every_samples = 1000;
-        for (method, rl_first) in
-            [(RlMethod::Ours, 1000), (RlMethod::Vanilla, 0), (RlMethod::Pirlnav, 0), (RlMethod::Scratch, 0)]
-        {
-            cfg.plan.rl = Some(method);
-            assert_eq!(first_eval(&cfg, Phase::Rl), rl_first, "{method:?}");
-            assert_eq!(first_eval(&cfg, Phase::Il), 1000, "{method:?}");
-            assert_eq!(first_eval(&cfg, Phase::Teacher), 1000, "{method:?}");
-        }
-        cfg.plan.eval_every_samples = 0;
-        assert_eq!(first_eval(&cfg, Phase::Rl), u64::MAX, "no periodic evaluations");
-    }
 
     /// A restarted learner passing through its finished phases does not take the actors back to
     /// them; one that trains a finished phase again (its checkpoint lost) does.

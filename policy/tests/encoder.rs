@@ -63,6 +63,7 @@ fn encoding_is_deterministic_batch_independent_and_round_trips() {
     back.encode(&x, n, &mut c).unwrap();
     assert_eq!(a, c, "the artifact reproduces the embeddings exactly");
     assert_eq!(back.to_bytes().unwrap(), bytes, "re-saving gives the same bytes");
+    assert_eq!(FrozenEncoder::read_config(&bytes).unwrap(), cfg, "the header alone gives the config");
     // Normalisation matters: the identity norm gives other embeddings.
     let mut e = vec![0.0; n * 32];
     base.encode(&x, n, &mut e).unwrap();
@@ -92,11 +93,14 @@ fn a_wrong_resolution_or_version_is_refused_clearly() {
     forged.extend_from_slice(&bytes[12 + json_len..]);
     let err = FrozenEncoder::from_bytes(&forged, &d).unwrap_err().to_string();
     assert!(err.contains("version 99"), "{err}");
+    let err = FrozenEncoder::read_config(&forged).unwrap_err().to_string();
+    assert!(err.contains("version 99"), "the header check is the same: {err}");
 
     assert!(FrozenEncoder::from_bytes(&bytes[..bytes.len() - 3], &d).is_err(), "truncated");
     let mut policy_magic = bytes.clone();
     policy_magic[..8].copy_from_slice(b"BFLYPOL1");
     assert!(FrozenEncoder::from_bytes(&policy_magic, &d).is_err(), "not an encoder file");
+    assert!(FrozenEncoder::read_config(&policy_magic).is_err(), "not an encoder file");
 }
 
 /// Space-to-depth puts colour c of the pixel at (dx, dy) in each block into channel

@@ -1,6 +1,7 @@
 //! `bootfly actor`: a stateless rollout worker.
 
 use clap::Args;
+use policy::burn::tensor::Device;
 
 use super::service_setup::{client_config, ctrl_c, token};
 
@@ -31,6 +32,7 @@ pub fn run(a: ActorArgs) -> anyhow::Result<()> {
         name: a.name.unwrap_or_else(|| format!("actor-{}", std::process::id())),
         threads: a.threads,
         client: client_config()?,
+        device: Device::flex(),
     };
     let s = rt.block_on(actor::run(opts, ctrl_c()))?;
     eprintln!("bootfly actor: stopped after {} batches ({} samples)", s.batches_sent, s.samples_sent);

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
+use policy::burn::tensor::Device;
 
 use super::service_setup::{
     client_config, ctrl_c, listen_addr, load_run_config, server_tls, token, write_addr_file,
@@ -45,6 +46,7 @@ pub fn run(a: CoordinatorArgs) -> anyhow::Result<()> {
             tls: server_tls()?,
             run_dir: a.run_dir,
             client: client_config()?,
+            device: Device::flex(),
         };
         let out = coordinator::run::run(cfg, opts, listener, ctrl_c()).await.context("coordinator")?;
         eprintln!(

@@ -62,6 +62,11 @@ pub struct ServicePlan {
     pub encoder: Option<PathBuf>,
 }
 
+/// A `plan.encoder` that cannot be read or used.
+fn encoder_error(p: &Path, e: impl std::fmt::Display) -> LearnerError {
+    LearnerError::Config { key: "plan.encoder", reason: format!("{}: {e}", p.display()) }
+}
+
 impl ServicePlan {
     /// Whether Phase I trains here (a plan without IL or RL is a teacher-only run).
     pub fn trains_teacher(&self) -> bool {
@@ -74,13 +79,24 @@ impl ServicePlan {
         EnvConfig { student_obs: true, history: self.history, ..self.teacher.env.clone() }
     }
 
-    /// What the student sees: corner frames, or embeddings of the frozen encoder `encoder`.
-    pub fn student_obs(&self) -> Result<StudentObs, LearnerError> {
+    /// What the student sees: corner frames, or embeddings of the frozen encoder `encoder` (run
+    /// on `device`).
+    pub fn student_obs(&self, device: &Device) -> Result<StudentObs, LearnerError> {
         let Some(p) = &self.encoder else { return Ok(StudentObs::corners()) };
-        let bad = |reason: String| LearnerError::Config { key: "plan.encoder", reason };
-        let bytes = fs::read(p).map_err(|e| bad(format!("cannot read {}: {e}", p.display())))?;
-        StudentObs::pixels_from_artifact(&bytes, &Device::flex())
-            .map_err(|e| bad(format!("{}: {e}", p.display())))
+        StudentObs::pixels_from_artifact(&self.encoder_bytes(p)?, device).map_err(|e| encoder_error(p, e))
+    }
+
+    /// Floats in one student frame: a corner frame, or the encoder's embedding (read from the
+    /// artifact's header: a config check decodes no weights).
+    fn frame_dim(&self, env: &EnvConfig) -> Result<usize, LearnerError> {
+        let Some(p) = &self.encoder else { return Ok(StudentObs::corners().frame_dim(env)) };
+        let cfg =
+            policy::FrozenEncoder::read_config(&self.encoder_bytes(p)?).map_err(|e| encoder_error(p, e))?;
+        Ok(cfg.embed)
+    }
+
+    fn encoder_bytes(&self, p: &Path) -> Result<Vec<u8>, LearnerError> {
+        fs::read(p).map_err(|e| encoder_error(p, format!("cannot read it: {e}")))
     }
 
     /// The student frames' mode on the wire.
@@ -140,7 +156,7 @@ impl ServicePlan {
                     "remote actors send corner or embedding frames, which carry no IMU readings".into(),
                 );
             }
-            let want = self.student_obs()?.window_dim(&env);
+            let want = env.history * self.frame_dim(&env)?;
             if self.student.obs_dim() != want {
                 return bad(
                     "student",
@@ -291,7 +307,7 @@ fn il_phase(
     let il = plan.il.as_ref().expect("the imitation phase runs only when the plan has one");
     let dir = dir.join("il");
     let env = plan.student_env();
-    let obs = plan.student_obs()?;
+    let obs = plan.student_obs(device)?;
     let (mode, frame) = (plan.frame_mode(), obs.frame_dim(&env));
     let final_version = round_version(base_version, il.rounds);
     let teacher_bytes = teacher.to_bytes()?;
@@ -401,7 +417,7 @@ fn drive(
         }
         enter(w, plan, v1::Phase::Rl, 0);
         let env = plan.student_env();
-        let obs = plan.student_obs()?;
+        let obs = plan.student_obs(device)?;
         let ph = RlPhase {
             method: *method,
             cfg: rl,

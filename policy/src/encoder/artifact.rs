@@ -101,24 +101,16 @@ impl FrozenEncoder {
         Ok(out)
     }
 
+    /// The network config of a [`to_bytes`](Self::to_bytes) artifact, read from its header
+    /// alone (no weights decoded, no device): enough to check a student's input width.
+    pub fn read_config(data: &[u8]) -> Result<EncoderConfig, PolicyError> {
+        Ok(read_header(&mut Reader::new(data))?.config)
+    }
+
     /// Rebuilds an encoder from [`to_bytes`](Self::to_bytes) output on `device`.
     pub fn from_bytes(data: &[u8], device: &Device) -> Result<Self, PolicyError> {
         let mut r = Reader::new(data);
-        // Read the version before the rest of the header, so a future format is reported as
-        // such rather than as an unknown field.
-        let raw: serde_json::Value = bytes::read_header(&mut r, MAGIC)?;
-        let version = raw.get("format_version").and_then(serde_json::Value::as_u64);
-        if version != Some(ENCODER_FORMAT_VERSION as u64) {
-            return Err(PolicyError::Format(format!(
-                "encoder artifact format version {} is not supported (this build reads version \
-                 {ENCODER_FORMAT_VERSION})",
-                version.map_or("missing".to_string(), |v| v.to_string())
-            )));
-        }
-        let header: Header =
-            serde_json::from_value(raw).map_err(|e| PolicyError::Format(format!("encoder header: {e}")))?;
-        header.config.validate()?;
-        header.norm.validate()?;
+        let header = read_header(&mut r)?;
         let weights = r.blob()?;
         if !r.rest().is_empty() {
             return Err(PolicyError::Format("trailing bytes after the encoder weights".into()));
@@ -139,6 +131,26 @@ impl FrozenEncoder {
         e.check_resolution(width, height)?;
         Ok(e)
     }
+}
+
+/// The artifact's header, checked: format version, network config, input normalisation.
+fn read_header(r: &mut Reader) -> Result<Header, PolicyError> {
+    // Read the version before the rest of the header, so a future format is reported as such
+    // rather than as an unknown field.
+    let raw: serde_json::Value = bytes::read_header(r, MAGIC)?;
+    let version = raw.get("format_version").and_then(serde_json::Value::as_u64);
+    if version != Some(ENCODER_FORMAT_VERSION as u64) {
+        return Err(PolicyError::Format(format!(
+            "encoder artifact format version {} is not supported (this build reads version \
+             {ENCODER_FORMAT_VERSION})",
+            version.map_or("missing".to_string(), |v| v.to_string())
+        )));
+    }
+    let header: Header =
+        serde_json::from_value(raw).map_err(|e| PolicyError::Format(format!("encoder header: {e}")))?;
+    header.config.validate()?;
+    header.norm.validate()?;
+    Ok(header)
 }
 
 impl FrameEncoder for FrozenEncoder {
