@@ -272,6 +272,9 @@ fn build_config(a: &PipelineArgs) -> Result<PipelineConfig, ConfigError> {
 
 fn progress(l: &MetricsLine) {
     let g = |k: &str| l.get(k).map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into());
+    // Learning rates span 1e-3 to 1e-6; three decimals would print most of them as 0.000.
+    let e = |k: &str| l.get(k).map(|v| format!("{v:.2e}")).unwrap_or_else(|| "-".into());
+    let n = |k: &str| l.get(k).map(|v| format!("{v:.0}")).unwrap_or_else(|| "-".into());
     match l.phase.as_str() {
         "teacher" if l.iteration.is_multiple_of(10) => println!(
             "[teacher] it {:5} steps {:9} return {} gates {} crash {} sps {}",
@@ -287,7 +290,7 @@ fn progress(l: &MetricsLine) {
             l.iteration,
             l.global_step,
             g("losses/bc_loss"),
-            g("charts/learning_rate")
+            e("charts/learning_rate")
         ),
         "il_round" => println!(
             "[il] round {:3} steps {:9} beta {} teacher acted {} data {} | eval SR {} return {} gates {}",
@@ -295,7 +298,7 @@ fn progress(l: &MetricsLine) {
             l.global_step,
             g("charts/beta"),
             g("charts/teacher_fraction"),
-            g("charts/dataset_size"),
+            n("charts/dataset_size"),
             g("eval/success_rate"),
             g("eval/mean_return"),
             g("eval/mean_gates_passed")
@@ -305,8 +308,8 @@ fn progress(l: &MetricsLine) {
             l.iteration,
             l.global_step,
             g("charts/episodic_return"),
-            l.get("charts/lr_actor").map(|v| format!("{v:.2e}")).unwrap_or_else(|| "-".into()),
-            l.get("charts/lr_critic").map(|v| format!("{v:.2e}")).unwrap_or_else(|| "-".into()),
+            e("charts/lr_actor"),
+            e("charts/lr_critic"),
             g("charts/clip"),
             g("charts/alpha"),
             g("charts/actor_frozen"),
