@@ -97,6 +97,11 @@ fn a_wrong_resolution_or_version_is_refused_clearly() {
     assert!(err.contains("version 99"), "the header check is the same: {err}");
 
     assert!(FrozenEncoder::from_bytes(&bytes[..bytes.len() - 3], &d).is_err(), "truncated");
+    assert!(FrozenEncoder::read_config(&bytes[..bytes.len() - 3]).is_err(), "truncated weights");
+    let mut longer = bytes.clone();
+    longer.push(0);
+    assert!(FrozenEncoder::read_config(&longer).is_err(), "trailing bytes");
+    assert!(FrozenEncoder::read_config(&bytes).is_ok());
     let mut policy_magic = bytes.clone();
     policy_magic[..8].copy_from_slice(b"BFLYPOL1");
     assert!(FrozenEncoder::from_bytes(&policy_magic, &d).is_err(), "not an encoder file");

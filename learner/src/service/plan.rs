@@ -86,12 +86,16 @@ impl ServicePlan {
         StudentObs::pixels_from_artifact(&self.encoder_bytes(p)?, device).map_err(|e| encoder_error(p, e))
     }
 
-    /// Floats in one student frame: a corner frame, or the encoder's embedding (read from the
-    /// artifact's header: a config check decodes no weights).
+    /// Floats in one student frame: a corner frame, or the encoder's embedding. A config check
+    /// decodes no weights: the encoder's config comes from its artifact's framing
+    /// (`FrozenEncoder::read_config`), and its resolution must be one the renderer makes.
     fn frame_dim(&self, env: &EnvConfig) -> Result<usize, LearnerError> {
         let Some(p) = &self.encoder else { return Ok(StudentObs::corners().frame_dim(env)) };
         let cfg =
             policy::FrozenEncoder::read_config(&self.encoder_bytes(p)?).map_err(|e| encoder_error(p, e))?;
+        let (width, height) = (cfg.width as u32, cfg.height as u32);
+        let render = sim::RenderConfig { width, height, ..sim::RenderConfig::default() };
+        render.validate().map_err(|e| encoder_error(p, e))?;
         Ok(cfg.embed)
     }
 

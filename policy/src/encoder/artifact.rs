@@ -101,20 +101,21 @@ impl FrozenEncoder {
         Ok(out)
     }
 
-    /// The network config of a [`to_bytes`](Self::to_bytes) artifact, read from its header
-    /// alone (no weights decoded, no device): enough to check a student's input width.
+    /// The network config of a [`to_bytes`](Self::to_bytes) artifact, with the artifact's
+    /// framing checked (its header, a whole weights blob, nothing after it) but the weights not
+    /// decoded, so no device is needed: enough for a config check of a student's input width.
     pub fn read_config(data: &[u8]) -> Result<EncoderConfig, PolicyError> {
-        Ok(read_header(&mut Reader::new(data))?.config)
+        let mut r = Reader::new(data);
+        let header = read_header(&mut r)?;
+        read_weights(&mut r)?;
+        Ok(header.config)
     }
 
     /// Rebuilds an encoder from [`to_bytes`](Self::to_bytes) output on `device`.
     pub fn from_bytes(data: &[u8], device: &Device) -> Result<Self, PolicyError> {
         let mut r = Reader::new(data);
         let header = read_header(&mut r)?;
-        let weights = r.blob()?;
-        if !r.rest().is_empty() {
-            return Err(PolicyError::Format("trailing bytes after the encoder weights".into()));
-        }
+        let weights = read_weights(&mut r)?;
         let skeleton = ConvEncoder::new(&header.config, &mut Rng::new(0), device)?;
         let encoder = bytes::module_from_bytes(skeleton, weights)?;
         Self::from_parts(header.config, header.norm, encoder)
@@ -151,6 +152,15 @@ fn read_header(r: &mut Reader) -> Result<Header, PolicyError> {
     header.config.validate()?;
     header.norm.validate()?;
     Ok(header)
+}
+
+/// The weights blob, which must end the artifact.
+fn read_weights<'a>(r: &mut Reader<'a>) -> Result<&'a [u8], PolicyError> {
+    let weights = r.blob()?;
+    if !r.rest().is_empty() {
+        return Err(PolicyError::Format("trailing bytes after the encoder weights".into()));
+    }
+    Ok(weights)
 }
 
 impl FrameEncoder for FrozenEncoder {
