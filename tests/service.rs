@@ -375,6 +375,22 @@ fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
         .iter()
         .filter(|e| e["phase"] == proto::v1::Phase::Rl as i32)
         .count();
+    // Evaluations sit where their policy was trained: each phase's last at its whole budget,
+    // r_init's at 0, Algorithm 1's α evaluations on whole RL batches (16 envs × 32 steps).
+    let evals = state["evals"].as_array().unwrap();
+    let at = |phase: proto::v1::Phase| -> Vec<u64> {
+        evals
+            .iter()
+            .filter(|e| e["phase"] == phase as i32)
+            .map(|e| e["at_samples"].as_u64().unwrap())
+            .collect()
+    };
+    for phase in [proto::v1::Phase::Teacher, proto::v1::Phase::Il, proto::v1::Phase::Rl] {
+        assert_eq!(at(phase).last(), Some(&2048), "{phase:?}: {state}");
+    }
+    let rl_at = at(proto::v1::Phase::Rl);
+    assert_eq!(rl_at[0], 0, "r_init: {state}");
+    assert!(rl_at.windows(2).all(|w| w[0] <= w[1]) && rl_at.iter().all(|a| a % 512 == 0), "{rl_at:?}");
     let bytes = std::fs::read(run.join("run.mcap")).unwrap();
     let selections: Vec<serde_json::Value> = mcap::MessageStream::new(&bytes)
         .unwrap()

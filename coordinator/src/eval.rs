@@ -38,7 +38,8 @@ pub struct Evaluated {
     pub selection: Option<sim::EvalReport>,
 }
 
-/// Evaluates the policy the learner serves now for `phase` (off the async runtime, on `device`).
+/// Evaluates the policy the learner serves now for `phase` (off the async runtime, on `device`),
+/// placed on the sample axis by the samples that policy was trained on (the snapshot's count).
 ///
 /// A learner that reports a phase begun can still serve the previous phase's policy for a moment
 /// (it publishes the new one once the phase is set up); that is
@@ -48,7 +49,7 @@ pub async fn evaluate(
     cfg: &RunConfig,
     policy: &mut PolicyServiceClient<AuthChannel>,
     client: &ClientConfig,
-    (phase, at_samples): (Phase, u64),
+    phase: Phase,
     device: &Device,
 ) -> Result<Evaluated, CoordinatorError> {
     let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: None })).await;
@@ -63,7 +64,7 @@ pub async fn evaluate(
         )));
     }
     let cfg = cfg.clone();
-    let version = snap.version;
+    let (version, at_samples) = (snap.version, snap.trained_samples);
     let student = snap.obs_mode() != ObsMode::State;
     let flights = cfg.plan.eval_flights;
     let weights = snap.weights;

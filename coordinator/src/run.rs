@@ -277,10 +277,10 @@ pub fn best_rl_dir(run_dir: &Path) -> PathBuf {
 }
 
 impl Driver<'_> {
-    async fn eval_now(&mut self, c: &mut Clients, at: (Phase, u64)) -> Result<Evaluation, CoordinatorError> {
+    async fn eval_now(&mut self, c: &mut Clients, phase: Phase) -> Result<Evaluation, CoordinatorError> {
         let t0 = now_ns();
         let Evaluated { evaluation: e, flights, weights, selection } =
-            evaluate(self.cfg, &mut c.policy, &c.cfg, at, self.device).await?;
+            evaluate(self.cfg, &mut c.policy, &c.cfg, phase, self.device).await?;
         self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
         if e.phase() == Phase::Rl {
             // Ranked on `rl.select` where it runs (as the in-process pipeline does), and written
@@ -371,7 +371,7 @@ impl Driver<'_> {
         let (req, r_rollout) = match self.unsent.take() {
             Some((k, req, r)) if k == key => (req, r),
             _ => {
-                let e = self.eval_now(c, (p.phase(), p.accepted_samples)).await?;
+                let e = self.eval_now(c, p.phase()).await?;
                 if e.policy_version != v {
                     // The learner published after asking: it asks again.
                     return Ok(());
@@ -471,7 +471,7 @@ impl Driver<'_> {
                 self.schedule.take(p.phase(), p.accepted_samples)
             };
             if let Some(due) = due {
-                match self.eval_now(c, (p.phase(), p.accepted_samples)).await {
+                match self.eval_now(c, p.phase()).await {
                     Ok(_) => {}
                     // Not yet possible (the learner restarting, or still serving the previous
                     // phase's policy): due again at the next poll.
@@ -486,7 +486,7 @@ impl Driver<'_> {
             let mut finished = false;
             if p.phase_done {
                 if !is_done(&self.done, p.phase) {
-                    match self.eval_now(c, (p.phase(), p.accepted_samples)).await {
+                    match self.eval_now(c, p.phase()).await {
                         Err(CoordinatorError::LearnerUnreachable(e)) => {
                             tracing::warn!(error = %e, "final evaluation of the phase failed; trying again");
                             continue;

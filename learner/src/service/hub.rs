@@ -26,9 +26,10 @@ impl PolicyHub {
         Self { tx: Arc::new(watch::channel(Arc::new(initial)).0) }
     }
 
-    /// A snapshot for `weights` (bytes of a `Policy`) at `version`.
+    /// A snapshot for `weights` (bytes of a `Policy`) at `version`, trained on `trained_samples`
+    /// of the phase's env steps.
     pub fn snapshot(
-        version: u64,
+        (version, trained_samples): (u64, u64),
         phase: Phase,
         obs_mode: ObsMode,
         dims: (usize, usize, usize),
@@ -36,6 +37,7 @@ impl PolicyHub {
     ) -> PolicySnapshot {
         PolicySnapshot {
             version,
+            trained_samples,
             unchanged: false,
             phase: v1::Phase::from(phase).into(),
             obs_mode: v1::ObsMode::from(obs_mode).into(),

@@ -27,16 +27,16 @@ pub fn round_version(base: u64, round: usize) -> u64 {
     base + 1 + round as u64
 }
 
-/// The IL snapshot: the student (who acts with probability 1 − β), the teacher, β and the
-/// teacher's roll-in.
+/// The IL snapshot: the student (who acts with probability 1 − β) with the phase's samples it
+/// was trained on, the teacher, β and the teacher's roll-in.
 pub fn il_snapshot(
-    version: u64,
+    tag: (u64, u64),
     (obs_mode, frame_dim, history): (ObsMode, usize, usize),
     student: Vec<u8>,
     teacher: Vec<u8>,
     (beta, rollin): (f64, RollIn),
 ) -> PolicySnapshot {
-    let mut s = PolicyHub::snapshot(version, Phase::Il, obs_mode, (frame_dim, history, 4), student);
+    let mut s = PolicyHub::snapshot(tag, Phase::Il, obs_mode, (frame_dim, history, 4), student);
     s.teacher_weights = teacher;
     s.teacher_execute_prob = beta;
     s.teacher_rollin_prob = rollin.prob;
@@ -91,15 +91,16 @@ impl RoundSource for GrpcRounds {
         // The actors draw who acts from their own streams; the learner's mixing stream is unused.
         let v = round_version(self.base_version, round);
         let bytes = student.policy()?.to_bytes()?;
+        let budget = (spec.num_envs * spec.steps_per_env) as u64;
+        // The student has been trained on the rounds before this one.
+        let before: u64 = self.cfg.steps_per_env()[..round].iter().map(|&s| (s * spec.num_envs) as u64).sum();
         let snap = il_snapshot(
-            v,
+            (v, before),
             (self.obs_mode, self.frame_dim, self.history),
             bytes,
             self.teacher_bytes.clone(),
             (spec.beta, spec.rollin),
         );
-        let budget = (spec.num_envs * spec.steps_per_env) as u64;
-        let before: u64 = self.cfg.steps_per_env()[..round].iter().map(|&s| (s * spec.num_envs) as u64).sum();
         let (tx, mut rx) = mpsc::channel(self.queue.max(1));
         // Version first: an actor that already has the new snapshot is never "from the future".
         self.version.set(v);

@@ -283,7 +283,7 @@ fn teacher_phase(
     let (pacing, position) = pacing(svc.max_policy_lag);
     w.sink.switch(shape, ledger, tx, Admission::Paced(pacing));
     let meta = (Phase::Teacher, ObsMode::State, 0);
-    let source = GrpcSource::new(spec, meta, (rx, position), w.version.clone(), w.hub.clone());
+    let source = GrpcSource::new(spec, meta, (rx, position), (w.version.clone(), accepted), w.hub.clone());
     let trainer = Trainer {
         cfg: cfg.clone(),
         svc: svc.clone(),
@@ -361,7 +361,7 @@ fn il_phase(
     // The final student, for the coordinator's phase-end evaluation (and r_init).
     w.version.set(final_version);
     w.hub.publish(il_snapshot(
-        final_version,
+        (final_version, steps),
         (mode, frame, plan.history),
         policy.to_bytes()?,
         teacher_bytes,

@@ -149,8 +149,9 @@ pub fn run_rl(ph: &RlPhase<'_>, w: &RlWires) -> Result<Option<(Policy, u64)>, Le
         action_dim: 4,
     };
     let (pacing, position) = pacing(ph.max_policy_lag);
+    let meta = (Phase::Rl, mode, h);
     let mut source =
-        GrpcSource::new(spec, (Phase::Rl, mode, h), (rx, position), w.version.clone(), w.hub.clone());
+        GrpcSource::new(spec, meta, (rx, position), (w.version.clone(), st.accepted), w.hub.clone());
     w.sink.switch(
         shape,
         Ledger::new(cfg.total_steps, st.accepted, cfg.num_envs, cfg.rollout_steps),

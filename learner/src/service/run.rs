@@ -361,7 +361,7 @@ pub async fn run_teacher(
     version.set(published);
     let initial = learner.policy()?;
     let hub = PolicyHub::new(PolicyHub::snapshot(
-        published,
+        (published, state.accepted),
         Phase::Teacher,
         ObsMode::State,
         (d, 0, 4),
@@ -389,7 +389,7 @@ pub async fn run_teacher(
     let control = LearnerControl { progress: progress.clone(), stop: Arc::new(Notify::new()) };
 
     let meta = (Phase::Teacher, ObsMode::State, 0);
-    let source = GrpcSource::new(spec, meta, (rx, position), version, hub.clone());
+    let source = GrpcSource::new(spec, meta, (rx, position), (version, state.accepted), hub.clone());
     let trainer = Trainer {
         cfg: cfg.clone(),
         svc: svc.clone(),
