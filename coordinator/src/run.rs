@@ -264,6 +264,13 @@ fn replays_a_finished_phase(done: &[(i32, u64)], p: &LearnerProgress) -> bool {
     is_done(done, p.phase) && p.accepted_samples >= p.budget_samples
 }
 
+/// Whether this poll's periodic evaluation waits: the phase's final evaluation (phase done) and
+/// Algorithm 1's α evaluation (a pending request) evaluate that same policy first, and a learner
+/// replaying a finished phase has nothing new to evaluate.
+fn holds_periodic_evaluation(done: &[(i32, u64)], p: &LearnerProgress) -> bool {
+    p.phase_done || p.alpha_request_version.is_some() || replays_a_finished_phase(done, p)
+}
+
 /// Whether `done` (finished phases and their accepted samples) holds `phase`.
 fn is_done(done: &[(i32, u64)], phase: i32) -> bool {
     done.iter().any(|d| d.0 == phase)
@@ -464,8 +471,7 @@ impl Driver<'_> {
                 }
                 tracing::warn!(error = %e, "alpha not answered yet; trying again");
             }
-            let replay = replays_a_finished_phase(&self.done, &p);
-            let due = if p.phase_done || p.alpha_request_version.is_some() || replay {
+            let due = if holds_periodic_evaluation(&self.done, &p) {
                 None
             } else {
                 self.schedule.take(p.phase(), p.accepted_samples)
@@ -561,5 +567,25 @@ mod tests {
         assert!(!replays_a_finished_phase(&done, &at(Phase::Teacher, 0)), "trained again");
         assert!(!replays_a_finished_phase(&done, &at(Phase::Rl, 100)), "not finished here");
         assert!(!replays_a_finished_phase(&[], &at(Phase::Teacher, 100)), "not evaluated yet");
+    }
+
+    /// A periodic evaluation runs only while the phase trains with nothing else to evaluate.
+    #[test]
+    fn a_periodic_evaluation_waits_for_the_phase_end_an_alpha_request_and_a_replay() {
+        let done = [(Phase::Teacher as i32, 100)];
+        let training = |phase: Phase| LearnerProgress {
+            phase: phase.into(),
+            accepted_samples: 60,
+            budget_samples: 100,
+            ..LearnerProgress::default()
+        };
+        assert!(!holds_periodic_evaluation(&done, &training(Phase::Rl)));
+        let ended = LearnerProgress { phase_done: true, ..training(Phase::Rl) };
+        assert!(holds_periodic_evaluation(&done, &ended), "the final evaluation comes first");
+        let asking = LearnerProgress { alpha_request_version: Some(7), ..training(Phase::Rl) };
+        assert!(holds_periodic_evaluation(&done, &asking), "the α evaluation comes first");
+        let replay = LearnerProgress { accepted_samples: 100, ..training(Phase::Teacher) };
+        assert!(holds_periodic_evaluation(&done, &replay), "a restarted learner passing through");
+        assert!(!holds_periodic_evaluation(&done, &training(Phase::Teacher)), "trained again");
     }
 }

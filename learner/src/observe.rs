@@ -181,6 +181,12 @@ impl fmt::Debug for PixelCamera {
     }
 }
 
+/// The default scene at a frozen encoder's `(width, height)`: what a pixel student's camera
+/// renders.
+pub fn scene_at((width, height): (usize, usize)) -> RenderConfig {
+    RenderConfig { width: width as u32, height: height as u32, ..RenderConfig::default() }
+}
+
 impl PixelCamera {
     /// `render`'s resolution must be the encoder's.
     pub fn new(render: RenderConfig, encoder: Arc<dyn FrameEncoder>) -> Result<Self, LearnerError> {
@@ -264,8 +270,7 @@ impl StudentObs {
         device: &policy::burn::tensor::Device,
     ) -> Result<Self, LearnerError> {
         let encoder = policy::FrozenEncoder::from_bytes(artifact, device)?;
-        let (width, height) = encoder.resolution();
-        let render = RenderConfig { width: width as u32, height: height as u32, ..RenderConfig::default() };
+        let render = scene_at(encoder.resolution());
         Self::new(mode, Some(PixelCamera::new(render, Arc::new(encoder))?))
     }
 

@@ -93,8 +93,7 @@ impl ServicePlan {
         let Some(p) = &self.encoder else { return Ok(StudentObs::corners().frame_dim(env)) };
         let cfg =
             policy::FrozenEncoder::read_config(&self.encoder_bytes(p)?).map_err(|e| encoder_error(p, e))?;
-        let (width, height) = (cfg.width as u32, cfg.height as u32);
-        let render = sim::RenderConfig { width, height, ..sim::RenderConfig::default() };
+        let render = crate::observe::scene_at((cfg.width, cfg.height));
         render.validate().map_err(|e| encoder_error(p, e))?;
         Ok(cfg.embed)
     }
