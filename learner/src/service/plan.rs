@@ -28,7 +28,7 @@ use crate::error::LearnerError;
 use crate::finetune::{FinetuneConfig, RlMethod};
 use crate::imitation::{Expert, IlSetup, ImitationConfig, RollIn, rewind_metrics, run_imitation_with};
 use crate::metrics::{MetricsLine, MetricsSink};
-use crate::observe::StudentObs;
+use crate::observe::{StudentObs, scene_at};
 use crate::service::hub::PolicyHub;
 use crate::service::il::{GrpcRounds, il_snapshot, round_version, to_record};
 use crate::service::ledger::Ledger;
@@ -93,7 +93,7 @@ impl ServicePlan {
         let Some(p) = &self.encoder else { return Ok(StudentObs::corners().frame_dim(env)) };
         let cfg =
             policy::FrozenEncoder::read_config(&self.encoder_bytes(p)?).map_err(|e| encoder_error(p, e))?;
-        let render = crate::observe::scene_at((cfg.width, cfg.height));
+        let render = scene_at((cfg.width, cfg.height));
         render.validate().map_err(|e| encoder_error(p, e))?;
         Ok(cfg.embed)
     }
