@@ -329,6 +329,11 @@ max_steps = 120
 fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
     let dir = temp_dir("three-phase");
     let cfg = three_phase_config(&dir);
+    // Periodic evaluations within every phase, a DAgger round's (1024 samples) included.
+    let every = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("eval_every_samples = 2048", "eval_every_samples = 512");
+    std::fs::write(&cfg, every).unwrap();
     let run = dir.join("run");
     let (text, log) = train_with_two_actors(&cfg, &run, 240);
 
@@ -375,22 +380,30 @@ fn a_three_phase_plan_meets_every_budget_with_alpha_from_the_coordinator() {
         .iter()
         .filter(|e| e["phase"] == proto::v1::Phase::Rl as i32)
         .count();
-    // Evaluations sit where their policy was trained: each phase's last at its whole budget,
-    // r_init's at 0, Algorithm 1's α evaluations on whole RL batches (16 envs × 32 steps).
+    // Evaluations sit where their policy was trained, whenever the coordinator polled: PPO
+    // versions advance one per batch of 16 envs × 32 steps from the phase's first (the
+    // teacher's 0, r_init's for Ours), DAgger's one per round of 1024 samples after the
+    // teacher's last, and each phase's last evaluation is at its whole budget.
     let evals = state["evals"].as_array().unwrap();
-    let at = |phase: proto::v1::Phase| -> Vec<u64> {
-        evals
-            .iter()
-            .filter(|e| e["phase"] == phase as i32)
-            .map(|e| e["at_samples"].as_u64().unwrap())
-            .collect()
+    let of = |phase: proto::v1::Phase| -> Vec<(u64, u64)> {
+        let here = evals.iter().filter(|e| e["phase"] == phase as i32);
+        here.map(|e| (e["policy_version"].as_u64().unwrap(), e["at_samples"].as_u64().unwrap())).collect()
     };
-    for phase in [proto::v1::Phase::Teacher, proto::v1::Phase::Il, proto::v1::Phase::Rl] {
-        assert_eq!(at(phase).last(), Some(&2048), "{phase:?}: {state}");
+    let (teacher, il, rl) =
+        (of(proto::v1::Phase::Teacher), of(proto::v1::Phase::Il), of(proto::v1::Phase::Rl));
+    for (phase, e) in [("teacher", &teacher), ("il", &il), ("rl", &rl)] {
+        assert_eq!(e.last().map(|e| e.1), Some(2048), "{phase}: {state}");
     }
-    let rl_at = at(proto::v1::Phase::Rl);
-    assert_eq!(rl_at[0], 0, "r_init: {state}");
-    assert!(rl_at.windows(2).all(|w| w[0] <= w[1]) && rl_at.iter().all(|a| a % 512 == 0), "{rl_at:?}");
+    assert!(teacher.iter().all(|&(v, at)| at == v * 512), "{teacher:?}");
+    let t = teacher.last().unwrap().0;
+    assert!(il.iter().all(|&(v, at)| at == (v - t - 1) * 1024), "{il:?} after the teacher's v{t}");
+    // A round's student is evaluated once, however many periods its round spans (the phase's
+    // final evaluation may repeat a periodic one of the final student).
+    let periodic = &il[..il.len() - 1];
+    assert!(periodic.windows(2).all(|w| w[0].0 < w[1].0), "{il:?}");
+    let r_init = rl[0];
+    assert_eq!(r_init.1, 0, "{rl:?}");
+    assert!(rl.iter().all(|&(v, at)| at == (v - r_init.0) * 512), "{rl:?}");
     let bytes = std::fs::read(run.join("run.mcap")).unwrap();
     let selections: Vec<serde_json::Value> = mcap::MessageStream::new(&bytes)
         .unwrap()

@@ -44,18 +44,23 @@ pub struct Evaluated {
 /// A learner that reports a phase begun can still serve the previous phase's policy for a moment
 /// (it publishes the new one once the phase is set up); that is
 /// [`LearnerUnreachable`](CoordinatorError::LearnerUnreachable), to be tried again, and costs no
-/// evaluation.
+/// evaluation. So is a policy no newer than version `newer_than` (a periodic evaluation of a
+/// DAgger round's student, which stays the same for the whole round, evaluated already).
 pub async fn evaluate(
     cfg: &RunConfig,
     policy: &mut PolicyServiceClient<AuthChannel>,
     client: &ClientConfig,
-    phase: Phase,
+    (phase, newer_than): (Phase, Option<u64>),
     device: &Device,
 ) -> Result<Evaluated, CoordinatorError> {
-    let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: None })).await;
+    let snap = policy.get_policy(client.unary(GetPolicyRequest { known_version: newer_than })).await;
     let snap = snap.map_err(|s| CoordinatorError::from_learner(&s))?.into_inner();
     if snap.unchanged {
-        return Err(CoordinatorError::LearnerUnreachable("the learner has no policy to evaluate yet".into()));
+        let why = match newer_than {
+            Some(k) => format!("the learner serves no policy newer than v{k}, evaluated already"),
+            None => "the learner has no policy to evaluate yet".into(),
+        };
+        return Err(CoordinatorError::LearnerUnreachable(why));
     }
     if snap.phase() != phase {
         let (want, have) = (phase_name(phase), phase_name(snap.phase()));

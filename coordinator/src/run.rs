@@ -284,10 +284,14 @@ pub fn best_rl_dir(run_dir: &Path) -> PathBuf {
 }
 
 impl Driver<'_> {
-    async fn eval_now(&mut self, c: &mut Clients, phase: Phase) -> Result<Evaluation, CoordinatorError> {
+    async fn eval_now(
+        &mut self,
+        c: &mut Clients,
+        what: (Phase, Option<u64>),
+    ) -> Result<Evaluation, CoordinatorError> {
         let t0 = now_ns();
         let Evaluated { evaluation: e, flights, weights, selection } =
-            evaluate(self.cfg, &mut c.policy, &c.cfg, phase, self.device).await?;
+            evaluate(self.cfg, &mut c.policy, &c.cfg, what, self.device).await?;
         self.log.write("/eval", EVAL_SCHEMA, &eval_json(&e))?;
         if e.phase() == Phase::Rl {
             // Ranked on `rl.select` where it runs (as the in-process pipeline does), and written
@@ -378,7 +382,7 @@ impl Driver<'_> {
         let (req, r_rollout) = match self.unsent.take() {
             Some((k, req, r)) if k == key => (req, r),
             _ => {
-                let e = self.eval_now(c, p.phase()).await?;
+                let e = self.eval_now(c, (p.phase(), None)).await?;
                 if e.policy_version != v {
                     // The learner published after asking: it asks again.
                     return Ok(());
@@ -477,10 +481,12 @@ impl Driver<'_> {
                 self.schedule.take(p.phase(), p.accepted_samples)
             };
             if let Some(due) = due {
-                match self.eval_now(c, p.phase()).await {
+                // A policy evaluated already (a DAgger round's student) waits for the next one.
+                let last = self.evals.iter().rev().find(|e| e.phase == p.phase).map(|e| e.policy_version);
+                match self.eval_now(c, (p.phase(), last)).await {
                     Ok(_) => {}
-                    // Not yet possible (the learner restarting, or still serving the previous
-                    // phase's policy): due again at the next poll.
+                    // Not yet possible (the learner restarting, still serving the previous
+                    // phase's policy, or no newer one): due again at the next poll.
                     Err(CoordinatorError::LearnerUnreachable(e)) => {
                         tracing::debug!(error = %e, "periodic evaluation deferred");
                         self.schedule.defer(due);
@@ -492,7 +498,7 @@ impl Driver<'_> {
             let mut finished = false;
             if p.phase_done {
                 if !is_done(&self.done, p.phase) {
-                    match self.eval_now(c, p.phase()).await {
+                    match self.eval_now(c, (p.phase(), None)).await {
                         Err(CoordinatorError::LearnerUnreachable(e)) => {
                             tracing::warn!(error = %e, "final evaluation of the phase failed; trying again");
                             continue;
