@@ -515,8 +515,8 @@ mod tests {
         assert!(bad.validate().unwrap_err().to_string().contains("teacher.obs_noise"));
     }
 
-    /// The shipped randomisation stage starts from the robust teacher and randomises the vehicle
-    /// (not the gates) on the nominal aerodynamics.
+    /// The shipped randomisation stage starts from the robust teacher and randomises the vehicle,
+    /// and the gate size by the section's default ±10 %, on the nominal aerodynamics.
     #[test]
     fn the_randomised_teacher_config_fine_tunes_the_robust_teacher_on_randomised_vehicles() {
         let cfg: TeacherConfig =
@@ -528,7 +528,7 @@ mod tests {
         );
         let r = cfg.env.randomization;
         assert!(r.enabled);
-        assert_eq!((r.mass, r.thrust_map, r.drag), (0.1, 0.2, 0.5));
+        assert_eq!((r.mass, r.thrust_map, r.drag, r.gate_scale), (0.1, 0.2, 0.5, 0.1));
         assert_eq!(cfg.env.aero, sim::AeroModel::Nominal, "the realistic mode stays unseen");
         assert_eq!(cfg.action_noise, ActionNoise { std: 0.1, tau: 0.05 });
     }
@@ -550,7 +550,7 @@ mod tests {
             assert_eq!(cfg.env.aero, sim::AeroModel::Realistic(sim::AeroCoeffs::default()));
             let r = cfg.env.randomization;
             assert!(r.enabled);
-            assert_eq!((r.mass, r.thrust_map, r.drag), (0.1, 0.2, 0.5));
+            assert_eq!((r.mass, r.thrust_map, r.drag, r.gate_scale), (0.1, 0.2, 0.5, 0.1));
         }
     }
 }
