@@ -453,4 +453,27 @@ mod tests {
             assert_eq!(w, want, "window {i}");
         }
     }
+
+    /// A student's PPO rollouts on the wire: the windows the learner rebuilds from single frames
+    /// and each batch's context are the windows the policy acted on, across episode ends and in
+    /// batches after the first (whose context comes from the batch before).
+    #[test]
+    fn student_rollouts_rebuild_to_the_windows_the_policy_saw() {
+        let h = 4;
+        let env = EnvConfig { student_obs: true, history: h, max_steps: 30, ..EnvConfig::default() };
+        let venv = VecEnv::new(&env, 3, 5).unwrap();
+        let input = ActorInput::Student(StudentObs::corners());
+        let mut src = VecEnvSource::new(venv, 20, input, 1).unwrap();
+        src.set_policy(&small_student(h), 3).unwrap();
+        let mut b = RolloutBatch::default();
+        let mut ends = 0;
+        for k in 0..3 {
+            src.next_rollout(&mut b).unwrap();
+            let wire = to_frame_batch(&b, BatchTag { phase: Phase::Rl, ..tag() }, h, ObsMode::CornerFrames);
+            let v = wire.validate(&proto::BatchLimits::default()).unwrap();
+            assert_eq!(v.windows(), b.actor_obs, "batch {k}");
+            ends += b.terminated.iter().chain(&b.truncated).filter(|d| **d).count();
+        }
+        assert!(ends >= 3, "every env's 30-step episode ends within the 60 steps");
+    }
 }
