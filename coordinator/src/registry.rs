@@ -114,19 +114,23 @@ impl Registry {
 mod tests {
     use super::*;
 
+    /// An actor whose heartbeats stop is reaped once its lease has run out; one that kept beating
+    /// is not.
     #[test]
     fn silent_actors_are_reaped_after_their_lease() {
-        let mut r = Registry::new(Duration::from_millis(100), 0);
+        let mut r = Registry::new(Duration::from_millis(400), 0);
         let (a, _) = r.register("a", |id| Assignment { assignment_id: id, ..Assignment::default() });
         let (b, _) = r.register("b", |id| Assignment { assignment_id: id, ..Assignment::default() });
         assert_ne!(a, b);
-        let later = Instant::now() + Duration::from_millis(150);
-        assert!(r.heartbeat(b, 1, 10, 1.0));
         assert!(r.reap(Instant::now()).is_empty(), "nobody is late yet");
-        let dead = r.reap(later);
-        assert!(dead.contains(&a));
+        std::thread::sleep(Duration::from_millis(250));
+        assert!(r.heartbeat(b, 1, 10, 1.0));
+        // a was last seen ≥ 450 ms before this, b ≈ 200 ms.
+        let dead = r.reap(Instant::now() + Duration::from_millis(200));
+        assert_eq!(dead, [a]);
+        assert_eq!((r.len(), r.dead), (1, 1));
         assert!(!r.heartbeat(a, 1, 10, 1.0), "a reaped actor must register again");
-        assert_eq!(r.dead as usize, dead.len());
+        assert!(r.heartbeat(b, 1, 10, 1.0));
     }
 
     #[test]
