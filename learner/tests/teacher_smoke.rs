@@ -176,8 +176,12 @@ fn periodic_evaluation_keeps_the_best_policy_so_far() {
     let best = read_best();
     let top = evals.iter().fold(evals[0], |a, &b| if b.2 > a.2 { b } else { a });
     assert_eq!((best.iteration, best.success_rate, best.mean_return), top);
+    // The kept weights are the ones that scored it: evaluation is deterministic.
     let bytes = std::fs::read(dir.join("best_policy.bin")).unwrap();
-    policy::Policy::from_bytes(&bytes, &Device::flex()).unwrap();
+    let kept = policy::Policy::from_bytes(&bytes, &Device::flex()).unwrap();
+    let track = cfg.env.resolve_track().unwrap();
+    let again = learner::evaluate_policy(&kept, ActorInput::Teacher, &cfg.env, track, &cfg.eval).unwrap();
+    assert_eq!(again.mean_return, best.mean_return, "best_policy.bin is not the best-evaluated policy");
 
     let more = TeacherConfig { total_steps: cfg.total_steps + 2 * 8 * 16, ..cfg.clone() };
     let mut later = Vec::new();
