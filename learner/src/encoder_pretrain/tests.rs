@@ -22,8 +22,34 @@ fn tiny(frames: usize, steps: usize) -> PretrainConfig {
     }
 }
 
+/// A level drone on a gate's axis, 5 m before it and facing it: the target puts the gate 0.5
+/// ahead (the pose is in tens of metres) along the body's x axis with its normal there too, up
+/// along body z, and the four corners where the camera sees a gate straight ahead: the top pair
+/// and the bottom pair mirrored about the image's centre column, left of it the corners on the
+/// gate's +y side, the top pair above the bottom one.
 #[test]
-fn targets_match_the_camera_and_frames_are_deterministic() {
+fn the_target_of_a_view_straight_at_a_gate() {
+    let track = Track::builtin("splits").unwrap();
+    let camera = sim::Camera::new(&sim::CameraConfig::default()).unwrap();
+    let gate = &track.gates[0];
+    let position = gate.center - 5.0 * gate.normal();
+    let state = sim::QuadState::at_rest(position, gate.yaw, nalgebra::Vector4::zeros());
+    let mut t = vec![0.0; 8 + 6 + 3];
+    write_targets(&camera, &state, &track.gates, 0, 1, true, &mut t);
+    let near = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5);
+    assert!(near(&t[8..], &[0.5, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]), "{t:?}");
+    let (tl, tr, br, bl) = (&t[0..2], &t[2..4], &t[4..6], &t[6..8]);
+    assert!(t[..8].iter().all(|v| (0.0..=1.0).contains(v)), "the whole opening is in view: {t:?}");
+    for (left, right) in [(tl, tr), (bl, br)] {
+        assert!((left[0] + right[0] - 1.0).abs() < 1e-5 && left[0] < 0.5, "{left:?} {right:?}");
+        assert!((left[1] - right[1]).abs() < 1e-5, "{left:?} {right:?}");
+    }
+    assert!(tl[1] < bl[1], "image v grows downward: {t:?}");
+}
+
+/// Targets are in range, and the dataset is the same for any thread count.
+#[test]
+fn targets_are_in_range_and_frames_are_deterministic() {
     let env = EnvConfig::default();
     let track = Track::builtin("splits").unwrap();
     let views = ViewSampling { num_envs: 4, ..ViewSampling::default() };
