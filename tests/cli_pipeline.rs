@@ -43,9 +43,16 @@ fn pipeline_writes_a_run_directory_and_resumes_a_finished_run() {
     let wrong = bootfly(&["eval", "--policy", s, "--obs", "state", "--trials", "2"]);
     assert_eq!(wrong.status.code(), Some(64), "a policy that does not fit --obs is a usage error");
     assert!(String::from_utf8_lossy(&wrong.stderr).contains("eval.policy"));
-    // The saved config is what a resume reads; the finished run only re-evaluates.
+    // The saved config is what a resume reads; the finished run only re-evaluates: the same
+    // student, and the same table (evaluation is deterministic).
+    let trained = std::fs::read(&student).unwrap();
     let again = bootfly(&["pipeline", "--out", o, "--resume", "--quiet"]);
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(std::fs::read(&student).unwrap() == trained, "a finished run's resume trained again");
+    let rows = |text: &str| -> Vec<String> {
+        text.lines().filter(|l| l.starts_with("| ")).map(String::from).collect()
+    };
+    assert_eq!(rows(&String::from_utf8_lossy(&again.stdout)), rows(&stdout));
     // Without --resume an existing run is not touched.
     let refused = bootfly(&["pipeline", "--config", c, "--out", o, "--quiet"]);
     assert_eq!(refused.status.code(), Some(64));
