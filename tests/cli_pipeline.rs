@@ -172,7 +172,7 @@ fn train_dagger(dir: &std::path::Path, c: &learner::pipeline::PipelineConfig) ->
 }
 
 /// The on-board filter's student (`--obs corners-ekf`) under a noisy gyro: the run completes, and
-/// its student flies under `bootfly eval` with the same sensor file.
+/// its student flies under `bootfly eval` with the same sensor file, which changes its flights.
 #[test]
 fn a_corners_ekf_pipeline_trains_and_its_student_evaluates_with_the_gyro_noise() {
     let dir = temp_dir("cli-pipe-ekf");
@@ -182,23 +182,22 @@ fn a_corners_ekf_pipeline_trains_and_its_student_evaluates_with_the_gyro_noise()
     let out_dir = train_dagger(&dir, &c);
     let student = out_dir.join("student.bin");
     let s = student.to_str().unwrap();
-    let gyro = "configs/env/gyro-noise.toml";
-    let ev = bootfly(&[
-        "eval",
-        "--policy",
-        s,
-        "--obs",
-        "corners-ekf",
-        "--env-config",
-        gyro,
-        "--trials",
-        "2",
-        "--max-steps",
-        "40",
-    ]);
-    let ev_out = String::from_utf8_lossy(&ev.stdout);
-    assert!(ev.status.success(), "{ev_out}\n{}", String::from_utf8_lossy(&ev.stderr));
-    assert!(ev_out.lines().any(|l| l.starts_with("SR")), "{ev_out}");
+    let eval = |extra: &[&str]| -> String {
+        let base = ["eval", "--policy", s, "--obs", "corners-ekf", "--trials", "2", "--max-steps", "40"];
+        let ev = bootfly(&[&base[..], extra].concat());
+        let ev_out = String::from_utf8_lossy(&ev.stdout).to_string();
+        assert!(ev.status.success(), "{ev_out}\n{}", String::from_utf8_lossy(&ev.stderr));
+        assert!(ev_out.lines().any(|l| l.starts_with("SR")), "{ev_out}");
+        ev_out.lines().filter(|l| !l.starts_with("wall")).collect::<Vec<_>>().join("\n")
+    };
+    let noisy = eval(&["--env-config", "configs/env/gyro-noise.toml"]);
+    assert!(
+        noisy.contains(
+            "\nimu       attitude error 0 deg (tau 1 s), gyro bias 0.02 rad/s, gyro noise 0.05 rad/s\n"
+        ),
+        "{noisy}"
+    );
+    assert!(!eval(&[]).contains("\nimu "), "an exact IMU is not listed");
 }
 
 /// `bootfly eval --run DIR` flies a run's student with the run's own observation and filter: a

@@ -213,6 +213,13 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         "mode      {mode}, TWR {:.2}{randomized}",
         sim::Vehicle::new(env_cfg.vehicle.clone())?.thrust_to_weight()
     );
+    let imu = &env_cfg.imu_noise;
+    if imu.is_on() {
+        println!(
+            "imu       attitude error {} deg (tau {} s), gyro bias {} rad/s, gyro noise {} rad/s",
+            imu.attitude_deg, imu.attitude_tau, imu.gyro_bias, imu.gyro
+        );
+    }
     let over = if seeds.len() > 1 { format!(", pooled over seeds {seeds:?}") } else { String::new() };
     println!("trials    {} (≤ {} laps or {} steps{over})", report.trials, eval.max_laps, eval.max_steps);
     println!("{:<20}{:>10}", "metric", "value");
