@@ -490,19 +490,29 @@ fn wrong_buffer_length_panics() {
     r.render(&mut RenderScratch::new(), &Vector3::zeros(), &Matrix3::identity(), &[], &mut [0; 10]);
 }
 
+/// Non-finite poses, poses on or under the ground and inside a rim draw a whole frame without
+/// panicking: rendered over a black and over a white buffer they give the same frame, so every
+/// pixel was written.
 #[test]
-fn degenerate_poses_draw_without_panicking() {
+fn degenerate_poses_draw_whole_frames_without_panicking() {
     let r = renderer(96, 64);
     let gates = Track::builtin("splits").unwrap().gates;
-    let nan = v(f64::NAN, 0.0, 1.0);
-    let mut out = vec![0; r.frame_len()];
-    let mut scratch = RenderScratch::new();
-    r.render(&mut scratch, &nan, &Matrix3::identity(), &gates, &mut out);
-    r.render(&mut scratch, &v(0.0, 0.0, 1.0), &(Matrix3::identity() * f64::INFINITY), &gates, &mut out);
-    // on the ground plane and under it
-    r.render(&mut scratch, &v(0.0, 0.0, 0.0), &Matrix3::identity(), &gates, &mut out);
-    r.render(&mut scratch, &v(0.0, 0.0, -1.0), &Matrix3::identity(), &gates, &mut out);
-    // inside a gate's rim
     let g = &gates[1];
-    r.render(&mut scratch, &g.to_world(&v(0.0, 0.0, 0.9)), &Matrix3::identity(), &gates, &mut out);
+    let poses = [
+        (v(f64::NAN, 0.0, 1.0), Matrix3::identity()),
+        (v(0.0, 0.0, 1.0), Matrix3::identity() * f64::INFINITY),
+        // on the ground plane and under it
+        (v(0.0, 0.0, 0.0), Matrix3::identity()),
+        (v(0.0, 0.0, -1.0), Matrix3::identity()),
+        // inside a gate's rim
+        (g.to_world(&v(0.0, 0.0, 0.9)), Matrix3::identity()),
+    ];
+    let mut scratch = RenderScratch::new();
+    for (i, (p, rot)) in poses.iter().enumerate() {
+        let mut black = vec![0; r.frame_len()];
+        let mut white = vec![255; r.frame_len()];
+        r.render(&mut scratch, p, rot, &gates, &mut black);
+        r.render(&mut scratch, p, rot, &gates, &mut white);
+        assert!(black == white, "pose {i} leaves pixels unwritten");
+    }
 }
