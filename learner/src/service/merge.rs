@@ -55,6 +55,7 @@ mod tests {
     use super::*;
     use crate::service::convert::{Cut, to_rollout};
 
+    /// Every per-sample column of a merge is its pieces' columns side by side, row by row.
     #[test]
     fn merged_pieces_sit_side_by_side_in_every_row() {
         let b = proto::fixtures::teacher_batch(6, 4, 9);
@@ -63,14 +64,29 @@ mod tests {
         let mut one = RolloutBatch::default();
         merge_columns(std::slice::from_ref(&whole), &mut one);
         assert_eq!((one.actor_obs.clone(), one.final_index.clone()), (whole.actor_obs, whole.final_index));
+        let other = to_rollout(&proto::fixtures::teacher_batch(6, 2, 10), Cut { envs: 2, steps: 6 });
         let mut two = RolloutBatch::default();
-        merge_columns(&[left.clone(), left.clone()], &mut two);
+        merge_columns(&[left.clone(), other.clone()], &mut two);
         two.validate().unwrap();
         assert_eq!(two.n_envs, 4);
-        let d = b.obs_dim;
-        // Row 3 of the merge is row 3 of `left`, twice.
-        let row = &left.actor_obs[3 * 2 * d..4 * 2 * d];
-        assert_eq!(&two.actor_obs[3 * 4 * d..3 * 4 * d + 2 * d], row);
-        assert_eq!(&two.actor_obs[3 * 4 * d + 2 * d..4 * 4 * d], row);
+        let (d, c, a) = (b.obs_dim, two.critic_obs_dim, two.action_dim);
+        for t in 0..6 {
+            for (k, p) in [&left, &other].into_iter().enumerate() {
+                for e in 0..2 {
+                    let (i, j) = (t * 4 + 2 * k + e, t * 2 + e);
+                    assert_eq!(two.actor_obs[i * d..(i + 1) * d], p.actor_obs[j * d..(j + 1) * d]);
+                    assert_eq!(two.critic_obs[i * c..(i + 1) * c], p.critic_obs[j * c..(j + 1) * c]);
+                    assert_eq!(two.actions[i * a..(i + 1) * a], p.actions[j * a..(j + 1) * a]);
+                    let row = |b: &RolloutBatch, i: usize| {
+                        (b.logp[i], b.rewards[i], b.terminated[i], b.truncated[i])
+                    };
+                    assert_eq!(row(&two, i), row(p, j), "step {t}, piece {k}, env {e}");
+                }
+            }
+        }
+        assert_eq!(
+            two.last_critic_obs,
+            [left.last_critic_obs.clone(), other.last_critic_obs.clone()].concat()
+        );
     }
 }
