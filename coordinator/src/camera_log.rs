@@ -125,7 +125,8 @@ mod tests {
     use super::*;
 
     /// A drone at the start looking at the first gate: every 5th pose is logged, the PNG decodes to
-    /// the render resolution, and the first gate's four corners are annotated inside the image.
+    /// the render resolution, and the first gate's four corners are annotated where the corner
+    /// camera projects them, scaled to that resolution.
     #[test]
     fn frames_are_pngs_with_the_projected_corners() {
         let env = EnvConfig::default();
@@ -148,10 +149,20 @@ mod tests {
         let reader = decoder.read_info().unwrap();
         assert_eq!((reader.info().width, reader.info().height), (render.width, render.height));
         let points = f.corners["points"][0]["points"].as_array().unwrap();
-        assert!(points.len() >= 4, "the first gate is in view: {points:?}");
-        for p in points {
-            let (x, y) = (p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap());
+        let points: Vec<(f64, f64)> =
+            points.iter().map(|p| (p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap())).collect();
+        for &(x, y) in &points {
             assert!((0.0..render.width as f64).contains(&x) && (0.0..render.height as f64).contains(&y));
+        }
+        // The first gate's corners, where the corner camera puts them, at the render's
+        // resolution (its intrinsics scaled per axis, as the renderer's are).
+        let camera = Camera::new(&env.camera).unwrap();
+        let (w, h) = (f64::from(camera.config().width), f64::from(camera.config().height));
+        let (sx, sy) = (f64::from(render.width) / w, f64::from(render.height) / h);
+        for c in track.gates[0].corners() {
+            let (u, v) = camera.project(&s.position, &s.rotation(), &c).expect("the first gate is in view");
+            let near = |&(x, y): &(f64, f64)| (x - u * sx).abs() < 1e-9 && (y - v * sy).abs() < 1e-9;
+            assert!(points.iter().any(near), "{:?} not in {points:?}", (u * sx, v * sy));
         }
         assert!(CameraLog::new(&env, &render, 0).is_err());
     }
