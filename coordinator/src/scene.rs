@@ -151,17 +151,20 @@ mod tests {
         let g = &track.gates[0];
         let cubes = entities[0]["cubes"].as_array().unwrap();
         assert_eq!(cubes.len(), 4);
-        // every bar lies just outside the opening: its centre is h + rim/2 from the gate centre
-        let want = 0.5 * g.geometry.inner + 0.5 * g.geometry.rim;
-        for c in cubes {
-            let p = &c["pose"]["position"];
-            let d = [
-                p["x"].as_f64().unwrap() - g.center.x,
-                p["y"].as_f64().unwrap() - g.center.y,
-                p["z"].as_f64().unwrap() - g.center.z,
-            ];
-            let dist = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            assert!((dist - want).abs() < 1e-9, "{dist} vs {want}");
+        // One bar on each side, just outside the opening: centres at ±(h + rim/2) along the gate's
+        // y (left, right) and z (top, bottom) axes.
+        let d = 0.5 * g.geometry.inner + 0.5 * g.geometry.rim;
+        let centres: Vec<[f64; 3]> = cubes
+            .iter()
+            .map(|c| {
+                let p = &c["pose"]["position"];
+                [p["x"].as_f64().unwrap(), p["y"].as_f64().unwrap(), p["z"].as_f64().unwrap()]
+            })
+            .collect();
+        for local in [[0.0, d, 0.0], [0.0, -d, 0.0], [0.0, 0.0, d], [0.0, 0.0, -d]] {
+            let w = g.to_world(&nalgebra::Vector3::from(local));
+            let at = |c: &&[f64; 3]| (0..3).all(|i| (c[i] - w[i]).abs() < 1e-9);
+            assert_eq!(centres.iter().filter(at).count(), 1, "no bar at gate-frame {local:?}: {centres:?}");
         }
         assert_eq!(entities[0]["frame_id"], WORLD);
     }
